@@ -1,0 +1,23 @@
+"""mjx_quad: evolve neural-network walking controllers for a simulated quadruped on MuJoCo MJX,
+after K. Wiley, "Observations on the Evolution of Neural Networks for the Control of a Simulated
+Quadruped Robot".
+
+Importing this package makes XLA's GPU kernels deterministic (`--xla_gpu_deterministic_ops=true`)
+unless `MJX_QUAD_DETERMINISTIC=0` is set, because the flag must be in place before JAX starts its
+backend. It has no effect on CPU.
+"""
+
+import os as _os
+
+if _os.environ.get("MJX_QUAD_DETERMINISTIC", "1") != "0":
+    _flags = _os.environ.get("XLA_FLAGS", "")
+    if "xla_gpu_deterministic_ops" not in _flags:
+        _os.environ["XLA_FLAGS"] = (_flags + " --xla_gpu_deterministic_ops=true").strip()
+
+from mjx_quad.config import Config, ConfigError, preset  # noqa: E402
+from mjx_quad.evolve import evaluate, evolve, retrial  # noqa: E402
+from mjx_quad.result import Result, ResultError  # noqa: E402
+
+__all__ = ["Config", "ConfigError", "Result", "ResultError", "evaluate", "evolve", "preset",
+           "retrial"]
+__version__ = "0.1.0"

@@ -1,0 +1,5 @@
+import sys
+
+from mjx_quad.cli import main
+
+sys.exit(main())

@@ -1,0 +1,145 @@
+"""The quadruped body: asset loading with name checks, start poses, and the physical parameters
+the paper varies (paper: "The Body Plan", "Varying Floor Friction/Pitch/Muscle Strength").
+
+Friction, pitch and joint strength are applied to an `mjx.Model` as array values, never by
+re-reading XML, so one compiled program can `vmap` over them:
+  friction  -> `pair_friction` of the explicit floor contact pairs (sliding, both directions)
+  pitch     -> gravity tilted about y by atan(pitch): an infinite plane tilted by the slope is the
+               same physics as a flat plane under tilted gravity, and x stays the along-slope axis
+  strength  -> `actuator_forcerange` of the velocity servos (+-strength N m)
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+
+from mjx_quad.pytree import pytree_dataclass
+
+ASSET = Path(__file__).resolve().parent.parent / "assets" / "quadruped.xml"
+LEGS = ("fl", "fr", "rl", "rr")                      # front-left, front-right, rear-left, rear-right
+JOINTS = tuple(f"{leg}_{j}" for leg in LEGS for j in ("hip", "knee"))   # qpos order after root
+ACTUATORS = JOINTS
+FEET = tuple(f"{leg}_foot" for leg in LEGS)
+CONTACT_GEOMS = ("torso", "head") + FEET + tuple(f"{leg}_shin" for leg in LEGS)
+ROOT_BODY = "torso"
+ROOT_JOINT = "root"
+FLOOR = "floor"
+SENSORS = ("torso_quat",)
+GRAVITY = 9.81
+LIMB_LENGTH = 0.18            # thigh + shin (m), the "limb length" input
+STAND_HEIGHT = 0.218          # torso centre height, legs straight down, feet on the floor
+FOLDED_HEIGHT = 0.045         # torso centre height, legs folded flat alongside the body
+
+
+class AssetError(ValueError):
+    """The MJCF file is missing, malformed, or lacks names the code needs."""
+
+
+def load_mj_model(path: str | os.PathLike | None = None) -> mujoco.MjModel:
+    """Load the MJCF body and check that every joint, actuator, geom, pair and sensor exists."""
+    path = Path(path) if path is not None else ASSET
+    if not path.is_file():
+        raise AssetError(f"MJCF file not found: {path}")
+    try:
+        m = mujoco.MjModel.from_xml_path(str(path))
+    except Exception as e:  # mujoco raises ValueError with the parser's message
+        raise AssetError(f"cannot load MJCF {path}: {e}") from None
+    missing = []
+    for kind, names in ((mujoco.mjtObj.mjOBJ_JOINT, JOINTS + (ROOT_JOINT,)),
+                        (mujoco.mjtObj.mjOBJ_ACTUATOR, ACTUATORS),
+                        (mujoco.mjtObj.mjOBJ_GEOM, CONTACT_GEOMS + (FLOOR,)),
+                        (mujoco.mjtObj.mjOBJ_BODY, (ROOT_BODY,)),
+                        (mujoco.mjtObj.mjOBJ_SENSOR, SENSORS)):
+        for name in names:
+            if mujoco.mj_name2id(m, kind, name) < 0:
+                missing.append(f"{kind.name.removeprefix('mjOBJ_').lower()} '{name}'")
+    if missing:
+        raise AssetError(f"MJCF {path} lacks {', '.join(missing)}")
+    for i, name in enumerate(JOINTS):
+        if m.jnt_qposadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, name)] != 7 + i:
+            raise AssetError(f"MJCF {path}: joint '{name}' must be hinge number {i} after the root")
+        if m.actuator_trnid[i, 0] != mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, name):
+            raise AssetError(f"MJCF {path}: actuator {i} must drive joint '{name}'")
+    floor = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, FLOOR)
+    paired = {int(g) for g1, g2 in zip(m.pair_geom1, m.pair_geom2) for g in (g1, g2) if g != floor}
+    for name in CONTACT_GEOMS:
+        if mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, name) not in paired:
+            raise AssetError(f"MJCF {path}: geom '{name}' needs a <pair> with '{FLOOR}'")
+    return m
+
+
+def configure(m: mujoco.MjModel, solver_iterations: int, ls_iterations: int) -> mujoco.MjModel:
+    """A copy of the model with the solver settings of a config (static in MJX)."""
+    m = _copy(m)
+    m.opt.iterations = solver_iterations
+    m.opt.ls_iterations = ls_iterations
+    return m
+
+
+def _copy(m: mujoco.MjModel) -> mujoco.MjModel:
+    import copy
+    return copy.copy(m)
+
+
+@pytree_dataclass
+class Physics:
+    """Array-valued physical parameters; a sweep may give each field a leading run axis."""
+
+    friction: jax.Array   # () floor friction coefficient
+    pitch: jax.Array      # () floor slope along x (rise/run), >0 up hill
+    strength: jax.Array   # () joint strength (N m)
+
+
+def physics_from_config(cfg) -> Physics:
+    return Physics(friction=jnp.float32(cfg.friction), pitch=jnp.float32(cfg.pitch),
+                   strength=jnp.float32(cfg.joint_strength))
+
+
+def gravity(pitch: jax.Array) -> jax.Array:
+    """Gravity in the floor frame for a floor of slope `pitch` along x (up hill for pitch > 0)."""
+    theta = jnp.arctan(pitch)
+    return GRAVITY * jnp.stack([-jnp.sin(theta), jnp.zeros_like(theta), -jnp.cos(theta)])
+
+
+def apply_physics(mx, phys: Physics, friction_scale: jax.Array | float = 1.0):
+    """The MJX model with friction, pitch and strength set as array values."""
+    mu = phys.friction * friction_scale
+    pf = mx.pair_friction.at[:, 0].set(mu).at[:, 1].set(mu)
+    fr = jnp.broadcast_to(jnp.stack([-phys.strength, phys.strength]), mx.actuator_forcerange.shape)
+    return mx.replace(pair_friction=pf, actuator_forcerange=fr.astype(mx.actuator_forcerange.dtype),
+                      opt=mx.opt.replace(gravity=gravity(phys.pitch).astype(mx.opt.gravity.dtype)))
+
+
+def apply_physics_native(m: mujoco.MjModel, phys: Physics, friction_scale: float = 1.0) -> mujoco.MjModel:
+    """The same parameters on a native MjModel copy (for replay in the C engine)."""
+    m = _copy(m)
+    mu = float(phys.friction) * friction_scale
+    m.pair_friction[:, 0] = mu
+    m.pair_friction[:, 1] = mu
+    s = float(phys.strength)
+    m.actuator_forcerange[:] = np.array([-s, s])
+    m.opt.gravity[:] = np.asarray(gravity(jnp.float32(phys.pitch)))
+    return m
+
+
+def start_pose(task: str) -> tuple[np.ndarray, np.ndarray]:
+    """(qpos, qvel) at the start of a trial: legs straight down and standing (walk), or legs
+    folded flat alongside the body with the torso on the floor (stand)."""
+    qpos = np.zeros(15)
+    qpos[3] = 1.0  # identity quaternion
+    if task == "stand":
+        qpos[2] = FOLDED_HEIGHT
+        # hips: front legs point forward, rear legs backward; knees straight
+        qpos[7:15] = [-1.55, 0.0, -1.55, 0.0, 1.55, 0.0, 1.55, 0.0]
+    else:
+        qpos[2] = STAND_HEIGHT
+    return qpos, np.zeros(14)
+
+

@@ -1,0 +1,223 @@
+"""Run configuration: a frozen, validated dataclass with the paper's defaults.
+
+Paper sections "Genetic Algorithm" and "Neural Network Architecture": population 30, 10% elitism,
+10 s trials, floor friction 0.2, the 6-input/4-hidden network. Everything that changes array shapes
+(population, network sizes, trial length, task) is static here; the numbers a sweep may vary
+(friction, pitch, strength, mutation) are copied into `Params` pytrees by `ga.params_from_config`
+and `body.physics_from_config`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import Any
+
+from mjx_quad import inputs as inputs_lib
+
+TASKS = ("walk", "stand")
+SYMMETRIES = ("two_networks", "single", "shared_outputs")
+PITCH_RANGE = (-0.45, 0.45)  # supported slopes (rise over run); the paper used -0.3 .. 0.2
+
+
+class ConfigError(ValueError):
+    """An invalid configuration value; the message names the field, the value and what is allowed."""
+
+
+def _fail(field: str, value: Any, allowed: str) -> None:
+    raise ConfigError(f"Config.{field}={value!r} is invalid: {allowed}")
+
+
+@dataclasses.dataclass(frozen=True)
+class Config:
+    """One evolutionary run. Defaults follow the paper; `dataclasses.replace` makes variants."""
+
+    # genetic algorithm
+    population: int = 30
+    elite_fraction: float = 0.1          # top 10%: the top 3 of 30 pass unchanged
+    generations: int = 100
+    seed: int = 0
+    mutation_rate: float = 0.2           # probability that a gene is mutated
+    mutation_scale: float = 0.2          # std of the Gaussian added to a mutated weight
+    init_weight_scale: float = 1.0       # input->hidden weights start uniform in +-this
+    init_output_scale: float = 0.1       # hidden->output weights start small (the paper's fix)
+    init_period: tuple[float, float] = (0.4, 1.2)   # seconds, uniform
+    period_bounds: tuple[float, float] = (0.1, 4.0)  # mutation keeps the period inside
+    # trial
+    task: str = "walk"
+    trial_seconds: float = 10.0
+    trials: int = 1                      # perturbed trials a genome; fitness is their mean
+    perturb_angle: float = 0.0           # std of initial joint-angle noise (rad)
+    perturb_velocity: float = 0.0        # std of initial joint-velocity noise (rad/s)
+    perturb_friction: float = 0.0        # relative std of per-trial floor friction noise
+    retrials: int = 16                   # perturbed re-trials of the final best (fragility)
+    retrial_angle: float = 0.01          # their perturbation (rad, rad/s)
+    # controller
+    inputs: str | tuple[str, ...] = "minimal"
+    hidden: int | None = None            # None: the preset's size (4 minimal, 6 full)
+    symmetry: str = "two_networks"
+    max_joint_speed: float = 6.0         # rad/s for a network output of +-1
+    # body and world
+    friction: float = 0.2
+    pitch: float = 0.0                   # floor slope along x (rise/run), >0 is up hill
+    joint_strength: float = 1.0          # actuator force limit (N m)
+    solver_iterations: int = 4
+    ls_iterations: int = 6
+    # loop
+    chunk: int = 10                      # generations per jitted call (progress granularity)
+
+    def __post_init__(self) -> None:
+        _validate(self)
+
+    # ---- derived, static sizes -------------------------------------------------------------
+    @property
+    def input_names(self) -> tuple[str, ...]:
+        return inputs_lib.resolve(self.inputs)
+
+    @property
+    def hidden_size(self) -> int:
+        if self.hidden is not None:
+            return self.hidden
+        return inputs_lib.PRESET_HIDDEN.get(self.inputs, 4) if isinstance(self.inputs, str) else 4
+
+    @property
+    def num_inputs(self) -> int:
+        """Inputs of one network (bias included)."""
+        return inputs_lib.num_inputs(self.input_names, self.symmetry)
+
+    @property
+    def num_outputs(self) -> int:
+        return {"two_networks": 2, "single": 8, "shared_outputs": 4}[self.symmetry]
+
+    @property
+    def num_networks(self) -> int:
+        """Networks in the genotype: front and rear, or one."""
+        return 2 if self.symmetry == "two_networks" else 1
+
+    @property
+    def num_weights(self) -> int:
+        per_net = self.num_inputs * self.hidden_size + self.hidden_size * self.num_outputs
+        return self.num_networks * per_net
+
+    @property
+    def genome_size(self) -> int:
+        """Weights plus the three oscillator genes (period, left/right and front/rear offset)."""
+        return self.num_weights + 3
+
+    @property
+    def num_elites(self) -> int:
+        return int(round(self.elite_fraction * self.population))
+
+    @property
+    def steps(self) -> int:
+        return int(round(self.trial_seconds / TIMESTEP))
+
+    @property
+    def rescore_elites(self) -> bool:
+        """Elites are re-scored on fresh perturbations when trials are perturbed; otherwise their
+        deterministic score is carried forward (never re-scored at a new batch position)."""
+        return self.perturbed
+
+    @property
+    def perturbed(self) -> bool:
+        return max(self.perturb_angle, self.perturb_velocity, self.perturb_friction) > 0
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> "Config":
+        known = {f.name for f in dataclasses.fields(cls)}
+        unknown = sorted(set(d) - known)
+        if unknown:
+            raise ConfigError(f"unknown Config field(s) {unknown}; known fields: {sorted(known)}")
+        d = dict(d)
+        for name in ("init_period", "period_bounds"):
+            if name in d:
+                d[name] = tuple(d[name])
+        if isinstance(d.get("inputs"), list):
+            d["inputs"] = tuple(d["inputs"])
+        return cls(**d)
+
+
+TIMESTEP = 0.005  # the body's time step (assets/quadruped.xml); trials are counted in it
+
+PRESETS: dict[str, dict[str, Any]] = {
+    # The paper as written: one unperturbed trial a genome, carried-forward elite scores.
+    "paper": {},
+    # The default walk preset: each genome is scored on 3 perturbed trials, so what is selected
+    # walks on most trajectories, not only on one lucky one.
+    "walk": {"trials": 3, "perturb_angle": 0.02, "perturb_velocity": 0.05},
+    # The 13-input / 6-hidden network (180 weights) of the paper's first design.
+    "full": {"inputs": "full"},
+    # Standing from a folded pose with the two-network design.
+    "stand": {"task": "stand", "trial_seconds": 5.0},
+    # A CPU demo that finishes in a few minutes on two cores.
+    "demo": {"generations": 50},
+}
+
+
+def preset(name: str, **overrides: Any) -> Config:
+    """A fresh Config from a named preset (`PRESETS`), with field overrides."""
+    if name not in PRESETS:
+        raise ConfigError(f"unknown preset {name!r}; choose one of {sorted(PRESETS)}")
+    return Config(**{**PRESETS[name], **overrides})
+
+
+def _is_int(v: Any) -> bool:
+    return isinstance(v, int) and not isinstance(v, bool)
+
+
+def _is_num(v: Any) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+
+
+def _validate(c: Config) -> None:
+    for name in ("population", "generations", "trials", "retrials", "chunk",
+                 "solver_iterations", "ls_iterations"):
+        v = getattr(c, name)
+        if not _is_int(v) or v < 1:
+            _fail(name, v, "a positive integer")
+    if not _is_int(c.seed) or c.seed < 0:
+        _fail("seed", c.seed, "a non-negative integer")
+    if not _is_num(c.elite_fraction) or not 0 <= c.elite_fraction < 1:
+        _fail("elite_fraction", c.elite_fraction, "a number in [0, 1)")
+    if c.population < 2:
+        _fail("population", c.population, "at least 2")
+    if c.num_elites >= c.population:
+        _fail("population", c.population,
+              f"more than the {c.num_elites} elites of elite_fraction={c.elite_fraction}")
+    for name in ("mutation_rate",):
+        v = getattr(c, name)
+        if not _is_num(v) or not 0 <= v <= 1:
+            _fail(name, v, "a probability in [0, 1]")
+    for name in ("mutation_scale", "init_weight_scale", "init_output_scale", "perturb_angle",
+                 "perturb_velocity", "perturb_friction", "retrial_angle", "friction"):
+        v = getattr(c, name)
+        if not _is_num(v) or v < 0:
+            _fail(name, v, "a non-negative number")
+    for name in ("trial_seconds", "joint_strength", "max_joint_speed"):
+        v = getattr(c, name)
+        if not _is_num(v) or v <= 0:
+            _fail(name, v, "a positive number")
+    if round(c.trial_seconds / TIMESTEP) < 1:
+        _fail("trial_seconds", c.trial_seconds, f"at least one time step ({TIMESTEP} s)")
+    if not _is_num(c.pitch) or not PITCH_RANGE[0] <= c.pitch <= PITCH_RANGE[1]:
+        _fail("pitch", c.pitch, f"a slope in [{PITCH_RANGE[0]}, {PITCH_RANGE[1]}]")
+    for name in ("init_period", "period_bounds"):
+        v = getattr(c, name)
+        if (not isinstance(v, tuple) or len(v) != 2 or not all(_is_num(x) for x in v)
+                or not 0 < v[0] <= v[1]):
+            _fail(name, v, "a pair (low, high) of seconds with 0 < low <= high")
+    if not c.period_bounds[0] <= c.init_period[0] <= c.init_period[1] <= c.period_bounds[1]:
+        _fail("init_period", c.init_period, f"a range inside period_bounds={c.period_bounds}")
+    if c.task not in TASKS:
+        _fail("task", c.task, f"one of {TASKS}")
+    if c.symmetry not in SYMMETRIES:
+        _fail("symmetry", c.symmetry, f"one of {SYMMETRIES}")
+    if c.hidden is not None and (not _is_int(c.hidden) or c.hidden < 1):
+        _fail("hidden", c.hidden, "None (the preset's size) or an integer >= 1")
+    try:
+        inputs_lib.resolve(c.inputs)
+    except ValueError as e:
+        _fail("inputs", c.inputs, str(e))

@@ -1,0 +1,239 @@
+"""One generation as a pure function, generations in a jitted `lax.scan`, and `evolve(cfg)`: the
+thin, impure Python loop over chunks of generations that shows progress and builds the Result.
+
+Elite scores: with unperturbed trials (the paper's setting) a genome's trial is deterministic, so
+an elite's score is carried forward instead of being re-scored at a new batch position (which, the
+dynamics being chaotic, can give a different number; see README "Determinism"). With perturbed
+trials (`trials > 1` or noise) elites are re-scored honestly on fresh perturbations each
+generation, so the best-of-generation may fall while the best-so-far never does.
+"""
+
+from __future__ import annotations
+
+import functools
+import time
+from typing import Callable
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from mjx_quad import body, ga, rollout
+from mjx_quad.config import Config
+from mjx_quad.pytree import pytree_dataclass
+from mjx_quad.result import Result
+
+
+@pytree_dataclass
+class Params:
+    """Everything a sweep may vary without recompiling."""
+
+    physics: body.Physics
+    ga: ga.GAParams
+
+
+def params_from_config(cfg: Config) -> Params:
+    return Params(physics=body.physics_from_config(cfg), ga=ga.params_from_config(cfg))
+
+
+@pytree_dataclass
+class GAState:
+    population: jax.Array       # (pop, G) genomes to be scored this generation
+    carried_fitness: jax.Array  # (pop,) scores carried forward for elite slots
+    carried: jax.Array          # (pop,) bool: slot holds an elite with a carried score
+    key: jax.Array              # PRNG key
+    generation: jax.Array       # () int32
+    best_genome: jax.Array      # (G,) best scored so far
+    best_fitness: jax.Array     # ()
+    best_generation: jax.Array  # () generation it was scored in (-1: none yet)
+    best_index: jax.Array       # () its slot in that generation's batch
+    best_population: jax.Array  # (pop, G) that generation's batch: re-scoring it reproduces
+    best_trial_key: jax.Array   # that generation's trial key
+    last_population: jax.Array  # (pop, G) the batch scored last
+    last_fitness: jax.Array     # (pop,) its fitness (carried scores in elite slots)
+    last_trial_key: jax.Array   # its trial key
+
+
+def init_state(cfg: Config, key=None) -> GAState:
+    key = jax.random.PRNGKey(cfg.seed) if key is None else key
+    key, k_init = jax.random.split(key)
+    pop = ga.init_population(cfg, k_init)
+    n = cfg.population
+    return GAState(population=pop, carried_fitness=jnp.zeros(n), carried=jnp.zeros(n, bool),
+                   key=key, generation=jnp.int32(0), best_genome=pop[0],
+                   best_fitness=jnp.float32(-1.0), best_generation=jnp.int32(-1),
+                   best_index=jnp.int32(0), best_population=pop, best_trial_key=key,
+                   last_population=pop, last_fitness=jnp.zeros(n), last_trial_key=key)
+
+
+def make_generation(cfg: Config, mx) -> Callable:
+    """A pure `(state, params) -> (state, metrics)` for one generation: score, record, reproduce."""
+
+    def generation(state: GAState, params: Params):
+        key, k_trial, k_next = jax.random.split(state.key, 3)
+        fresh, outcome = rollout.score(cfg, mx, params.physics, state.population, k_trial)
+        fitness = fresh if cfg.rescore_elites else jnp.where(state.carried, state.carried_fitness, fresh)
+        # the best freshly scored genome of this generation (carried scores are old news)
+        scored = jnp.where(state.carried & (not cfg.rescore_elites), -jnp.inf, fresh)
+        i = jnp.argmax(scored)
+        better = scored[i] > state.best_fitness
+        pick = lambda new, old: jnp.where(better, new, old)
+        g_best = jnp.argmax(fitness)
+        distance = outcome.distance.mean(axis=1)
+        metrics = {
+            "best": fitness[g_best], "mean": fitness.mean(), "min": fitness.min(),
+            "best_distance": distance[g_best], "mean_distance": distance.mean(),
+            "unstable": outcome.unstable.sum(), "best_genome": state.population[g_best],
+        }
+        population, carried_fitness, carried = ga.reproduce(cfg, k_next, state.population,
+                                                            fitness, params.ga)
+        state = GAState(
+            population=population, carried_fitness=carried_fitness, carried=carried, key=key,
+            generation=state.generation + 1,
+            best_genome=pick(state.population[i], state.best_genome),
+            best_fitness=pick(scored[i], state.best_fitness),
+            best_generation=pick(state.generation, state.best_generation),
+            best_index=pick(i.astype(jnp.int32), state.best_index),
+            best_population=pick(state.population, state.best_population),
+            best_trial_key=pick(k_trial, state.best_trial_key),
+            last_population=state.population, last_fitness=fitness, last_trial_key=k_trial)
+        metrics["best_so_far"] = state.best_fitness
+        return state, metrics
+
+    return generation
+
+
+def make_chunk(cfg: Config, mx, length: int) -> Callable:
+    """Jitted `(state, params) -> (state, metrics stacked over `length` generations)`."""
+    gen = make_generation(cfg, mx)
+
+    @jax.jit
+    def run(state, params):
+        return jax.lax.scan(lambda s, _: gen(s, params), state, None, length=length)
+
+    return run
+
+
+def chunk_length(cfg: Config) -> int:
+    """The largest divisor of `generations` not above `chunk`, so one compilation serves all."""
+    return max(d for d in range(1, min(cfg.chunk, cfg.generations) + 1) if cfg.generations % d == 0)
+
+
+def progress_line(cfg: Config, gen: int, m: dict, steps_per_s: float) -> str:
+    dist = float(m["best_distance"][-1])
+    return (f"gen {gen:4d}/{cfg.generations}  best {float(m['best'][-1]):8.4f} ({dist:+.3f} m)  "
+            f"mean {float(m['mean'][-1]):8.4f}  best-so-far {float(m['best_so_far'][-1]):8.4f}  "
+            f"unstable {int(m['unstable'][-1])}  {steps_per_s:,.0f} robot-steps/s")
+
+
+def evolve(cfg: Config, *, progress: Callable[[str], None] | None = print,
+           mj_model=None) -> Result:
+    """Evolve a population for `cfg.generations` generations and return the Result.
+
+    Impure driver: the generations run in jitted `lax.scan` chunks; between chunks this loop
+    prints a progress line. The same config and seed give the same Result on the same device.
+    """
+    params = params_from_config(cfg)
+    length = chunk_length(cfg)
+    if mj_model is None:
+        mx, run = _default_model(cfg), _cached_chunk(cfg, length)
+    else:
+        mx = rollout.make_mjx_model(cfg, mj_model)
+        run = make_chunk(cfg, mx, length)
+    state = init_state(cfg)
+    chunks, t_start = [], time.perf_counter()
+    compile_s = None
+    for c in range(cfg.generations // length):
+        t0 = time.perf_counter()
+        state, metrics = run(state, params)
+        metrics = jax.device_get(metrics)
+        dt = time.perf_counter() - t0
+        if compile_s is None:
+            compile_s = dt
+        chunks.append(metrics)
+        if progress is not None:
+            progress(progress_line(cfg, (c + 1) * length, metrics,
+                                   rollout.robot_steps(cfg, length) / dt))
+    history = {k: np.concatenate([m[k] for m in chunks]) for k in chunks[0]}
+    fragility = retrial(cfg, np.asarray(state.best_genome), mx=None if mj_model is None else mx)
+    if progress is not None:
+        progress(f"best fitness {float(state.best_fitness):.4f} (generation "
+                 f"{int(state.best_generation)}); {cfg.retrials} perturbed re-trials: distance "
+                 f"{fragility['mean']:.3f} +- {fragility['std']:.3f} m "
+                 f"(min {fragility['min']:.3f}, max {fragility['max']:.3f})")
+    s = jax.device_get(state)
+    return Result(
+        config=cfg, history=history, best_genome=np.asarray(s.best_genome),
+        best_fitness=float(s.best_fitness), best_generation=int(s.best_generation),
+        best_index=int(s.best_index), best_population=np.asarray(s.best_population),
+        best_trial_key=np.asarray(s.best_trial_key),
+        final_population=np.asarray(s.last_population), final_fitness=np.asarray(s.last_fitness),
+        final_trial_key=np.asarray(s.last_trial_key), fragility=fragility,
+        timing={"wall_s": time.perf_counter() - t_start, "first_chunk_s": compile_s,
+                "backend": jax.default_backend()})
+
+
+def evaluate(cfg: Config, genomes, key=None, *, mj_model=None) -> np.ndarray:
+    """Fitness (batch,) of `genomes` (batch, genome_size) with the same rollout the GA uses.
+
+    With the batch, device and `key` (the trial key) of a generation, this reproduces the scores
+    that generation recorded. `key` matters only for perturbed configs.
+    """
+    genomes = np.asarray(genomes, np.float32)
+    if genomes.ndim != 2 or genomes.shape[1] != cfg.genome_size:
+        raise ValueError(f"genomes must have shape (batch, {cfg.genome_size}) for this config "
+                         f"({cfg.num_weights} weights + 3 oscillator genes); got {genomes.shape}")
+    key = jax.random.PRNGKey(0) if key is None else jnp.asarray(key)
+    if mj_model is None:
+        fn = _cached_score(cfg)
+    else:
+        mx = rollout.make_mjx_model(cfg, mj_model)
+        fn = jax.jit(lambda phys, g, k: rollout.score(cfg, mx, phys, g, k))
+    fit, _ = fn(params_from_config(cfg).physics, genomes, key)
+    return np.asarray(fit)
+
+
+# Compiled programs for the default asset, shared by every call with an equal config (tests,
+# notebooks and sweeps re-use them instead of recompiling).
+@functools.lru_cache(maxsize=16)
+def _default_model(cfg: Config):
+    return rollout.make_mjx_model(cfg)
+
+
+@functools.lru_cache(maxsize=16)
+def _cached_chunk(cfg: Config, length: int):
+    return make_chunk(cfg, _default_model(cfg), length)
+
+
+@functools.lru_cache(maxsize=16)
+def _cached_score(cfg: Config):
+    mx = _default_model(cfg)
+    return jax.jit(lambda phys, g, k: rollout.score(cfg, mx, phys, g, k))
+
+
+@functools.lru_cache(maxsize=16)
+def _cached_retrial(cfg: Config, n: int, angle: float, mx=None):
+    mx = _default_model(cfg) if mx is None else mx
+    phys = body.physics_from_config(cfg)
+
+    @jax.jit
+    def run(genome, key):
+        pert = rollout.sample_perturbation(key, n, angle, angle, 0.0)
+        return rollout.simulate(cfg, mx, phys, jnp.broadcast_to(genome, (n, genome.shape[0])), pert)
+
+    return run
+
+
+def retrial(cfg: Config, genome, n: int | None = None, angle: float | None = None, key=None,
+            mx=None) -> dict:
+    """Fragility of one genome: its distance over `n` re-trials whose initial joint angles and
+    velocities are perturbed by N(0, angle). Returns distances and their summary."""
+    n = cfg.retrials if n is None else n
+    angle = cfg.retrial_angle if angle is None else angle
+    key = jax.random.PRNGKey(cfg.seed + 7919) if key is None else key
+    run = _cached_retrial(cfg, n, float(angle), mx)
+    out = jax.device_get(run(jnp.asarray(genome, jnp.float32), key))
+    d = np.asarray(out.distance)
+    return {"distances": d.tolist(), "mean": float(d.mean()), "std": float(d.std()),
+            "min": float(d.min()), "max": float(d.max()), "unstable": int(out.unstable.sum()),
+            "angle": angle}

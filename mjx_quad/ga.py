@@ -1,0 +1,91 @@
+"""The genetic algorithm as pure functions (paper: "Genetic Algorithm").
+
+Fitness-proportional parent choice, asexual reproduction by mutation, elitism of the top
+`num_elites`, and an initial population whose weights onto the output layer are small (the paper's
+fix for a first generation that all falls over and scores zero).
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from mjx_quad import policy
+from mjx_quad.pytree import pytree_dataclass
+
+
+@pytree_dataclass
+class GAParams:
+    """Sweepable GA hyper-parameters (scalars; a sweep may add a run axis)."""
+
+    mutation_rate: jax.Array
+    mutation_scale: jax.Array
+
+
+def params_from_config(cfg) -> GAParams:
+    return GAParams(mutation_rate=jnp.float32(cfg.mutation_rate),
+                    mutation_scale=jnp.float32(cfg.mutation_scale))
+
+
+def init_population(cfg, key) -> jax.Array:
+    """(population, genome_size) random genomes: input weights uniform in +-init_weight_scale,
+    output weights uniform in +-init_output_scale, period uniform in init_period, offsets in [0,1)."""
+    kw, kp, ko = jax.random.split(key, 3)
+    n, g = cfg.population, cfg.genome_size
+    scale = np.where(policy.output_weight_mask(cfg), cfg.init_output_scale, cfg.init_weight_scale)
+    w = jax.random.uniform(kw, (n, g), minval=-1.0, maxval=1.0) * jnp.asarray(scale, jnp.float32)
+    lo, hi = cfg.init_period
+    period = jax.random.uniform(kp, (n,), minval=lo, maxval=hi)
+    offsets = jax.random.uniform(ko, (n, 2))
+    w = w.at[:, cfg.num_weights].set(period)
+    return w.at[:, cfg.num_weights + 1:].set(offsets)
+
+
+def selection_probabilities(fitness: jax.Array) -> jax.Array:
+    """Fitness-proportional probabilities; uniform when every fitness is zero (never NaN)."""
+    f = jnp.where(jnp.isfinite(fitness), jnp.maximum(fitness, 0.0), 0.0)
+    total = f.sum()
+    return jnp.where(total > 0, f / jnp.where(total > 0, total, 1.0), 1.0 / f.shape[0])
+
+
+def select_parents(key, fitness: jax.Array, n: int) -> jax.Array:
+    """(n,) parent indices drawn with replacement, proportionate to fitness."""
+    return jax.random.choice(key, fitness.shape[0], (n,), replace=True,
+                             p=selection_probabilities(fitness))
+
+
+def mutate(cfg, key, genomes: jax.Array, params: GAParams) -> jax.Array:
+    """Each gene mutates with probability `mutation_rate`: weights get Gaussian noise of std
+    `mutation_scale`; the period is scaled by exp(N(0, mutation_scale / 4)) and kept inside
+    `period_bounds`; phase offsets get N(0, mutation_scale / 4) and wrap into [0, 1)."""
+    km, kn = jax.random.split(key)
+    mask = jax.random.bernoulli(km, params.mutation_rate, genomes.shape)
+    noise = jax.random.normal(kn, genomes.shape) * params.mutation_scale
+    nw = cfg.num_weights
+    w = genomes[:, :nw] + jnp.where(mask[:, :nw], noise[:, :nw], 0.0)
+    lo, hi = cfg.period_bounds
+    period = jnp.clip(genomes[:, nw] * jnp.exp(jnp.where(mask[:, nw], noise[:, nw] / 4, 0.0)), lo, hi)
+    offsets = jnp.mod(genomes[:, nw + 1:] + jnp.where(mask[:, nw + 1:], noise[:, nw + 1:] / 4, 0.0), 1.0)
+    return jnp.concatenate([w, period[:, None], offsets], axis=1)
+
+
+def rank(fitness: jax.Array) -> jax.Array:
+    """Indices from best to worst; ties keep the lower index first (deterministic)."""
+    return jnp.argsort(-fitness, stable=True)
+
+
+def reproduce(cfg, key, population: jax.Array, fitness: jax.Array, params: GAParams):
+    """The next population: the `num_elites` best unchanged in slots 0.., then mutated children of
+    fitness-proportionally chosen parents. Returns (population, elite fitness (pop,), elite mask)."""
+    e = cfg.num_elites
+    n = cfg.population
+    order = rank(fitness)
+    elites = population[order[:e]]
+    ks, km = jax.random.split(key)
+    parents = select_parents(ks, fitness, n - e)
+    children = mutate(cfg, km, population[parents], params)
+    new = jnp.concatenate([elites, children], axis=0)
+    carried = jnp.zeros(n).at[:e].set(fitness[order[:e]])
+    mask = jnp.arange(n) < e
+    return new, carried, mask

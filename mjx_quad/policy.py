@@ -1,0 +1,165 @@
+"""The controller: square-wave oscillator and per-leg sigmoid networks decoded from a flat genome
+(paper: "Neural Network Architecture", "Evolution of Walking").
+
+Genome layout (float32, length `cfg.genome_size`):
+  [net_0 W_in (n_in x hidden), net_0 W_out (hidden x n_out), net_1 ..., period, lr_offset, fr_offset]
+The bias is an input node (no per-node biases), so the paper's weight counts come out exactly.
+Nodes are tanh, a symmetric sigmoid, so outputs can be negative; an output of +-1 asks for
++-max_joint_speed. Phase offsets are fractions of the period.
+
+Phenotype (symmetry modes):
+  two_networks    front net drives FL and FR, rear net RL and RR, each leg with its own inputs
+  single          one net sees the whole robot and drives all eight joints
+  shared_outputs  one net with (hip, knee) outputs for the front pair and for the rear pair,
+                  each fed to both legs of the pair (the paper's first working standing design)
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from mjx_quad import body
+from mjx_quad.inputs import INPUTS
+from mjx_quad.pytree import pytree_dataclass
+
+LEG_NET = np.array([0, 0, 1, 1])   # genotype network of each leg (FL, FR, RL, RR)
+
+
+@pytree_dataclass
+class Controller:
+    """A decoded genome."""
+
+    w_in: jax.Array     # (nets, n_in, hidden)
+    w_out: jax.Array    # (nets, hidden, n_out)
+    period: jax.Array   # () seconds
+    lr_offset: jax.Array  # () fraction of a period
+    fr_offset: jax.Array  # () fraction of a period
+
+
+def weight_slices(cfg) -> list[tuple[slice, slice]]:
+    """Per network: (slice of W_in, slice of W_out) in the flat genome."""
+    n_in, h, n_out = cfg.num_inputs, cfg.hidden_size, cfg.num_outputs
+    out, start = [], 0
+    for _ in range(cfg.num_networks):
+        a = slice(start, start + n_in * h)
+        b = slice(a.stop, a.stop + h * n_out)
+        out.append((a, b))
+        start = b.stop
+    return out
+
+
+def output_weight_mask(cfg) -> np.ndarray:
+    """(genome_size,) bool: genes that are weights onto the output layer."""
+    mask = np.zeros(cfg.genome_size, bool)
+    for _, b in weight_slices(cfg):
+        mask[b] = True
+    return mask
+
+
+def decode(cfg, genome: jax.Array) -> Controller:
+    n_in, h, n_out = cfg.num_inputs, cfg.hidden_size, cfg.num_outputs
+    sl = weight_slices(cfg)
+    w_in = jnp.stack([genome[a].reshape(n_in, h) for a, _ in sl])
+    w_out = jnp.stack([genome[b].reshape(h, n_out) for _, b in sl])
+    g = cfg.num_weights
+    return Controller(w_in=w_in, w_out=w_out, period=genome[g], lr_offset=genome[g + 1],
+                      fr_offset=genome[g + 2])
+
+
+def leg_offsets(c: Controller) -> jax.Array:
+    """(4,) phase offsets: FL bare, FR lr, RL fr, RR lr + fr."""
+    z = jnp.zeros_like(c.lr_offset)
+    return jnp.stack([z, c.lr_offset, c.fr_offset, c.lr_offset + c.fr_offset])
+
+
+def oscillator(t: jax.Array, c: Controller) -> jax.Array:
+    """(4,) square waves of equal halves: +1 for the first half of each period, then -1."""
+    phase = jnp.mod(t / c.period + leg_offsets(c), 1.0)
+    return jnp.where(phase < 0.5, 1.0, -1.0)
+
+
+@pytree_dataclass
+class Senses:
+    """What the networks can read at one instant."""
+
+    joint_pos: jax.Array   # (8,) hip/knee angles, legs FL, FR, RL, RR
+    joint_vel: jax.Array   # (8,) their velocities (rad/s)
+    up: jax.Array          # (3,) "up" (against gravity) in the torso frame
+    height: jax.Array      # () torso height above the floor
+    osc: jax.Array         # (4,) oscillator signal of each leg
+    friction: jax.Array    # ()
+    strength: jax.Array    # ()
+
+
+def sense(cfg, qpos: jax.Array, qvel: jax.Array, grav: jax.Array, osc: jax.Array,
+          friction: jax.Array, strength: jax.Array) -> Senses:
+    up_world = -grav / jnp.linalg.norm(grav)
+    up = _rotate_inverse(qpos[3:7], up_world)
+    return Senses(joint_pos=qpos[7:15], joint_vel=qvel[6:14], up=up, height=qpos[2], osc=osc,
+                  friction=friction, strength=strength)
+
+
+def _rotate_inverse(quat: jax.Array, v: jax.Array) -> jax.Array:
+    """Rotate world vector v into the frame of unit quaternion (w, x, y, z)."""
+    w, xyz = quat[0], -quat[1:]
+    t = 2.0 * jnp.cross(xyz, v)
+    return v + w * t + jnp.cross(xyz, t)
+
+
+def _features(cfg, s: Senses) -> tuple[dict, dict]:
+    """Body inputs (name -> (width,)) and leg inputs (name -> (4, width))."""
+    vs = 1.0 / cfg.max_joint_speed
+    body_f = {
+        "bias": jnp.ones(1),
+        "pitch_tilt": s.up[0:1],          # > 0 nose up (relative to gravity)
+        "roll_tilt": s.up[1:2],           # > 0 left side up
+        "height": s.height[None],
+        "joint_pos": s.joint_pos,
+        "joint_vel": s.joint_vel * vs,
+        "limb_length": jnp.full(1, body.LIMB_LENGTH),
+        "friction": s.friction[None],
+        "strength": s.strength[None],
+    }
+    leg_f = {
+        "oscillator": s.osc[:, None],
+        "hip_pos": s.joint_pos[0::2, None],
+        "knee_pos": s.joint_pos[1::2, None],
+        "hip_vel": s.joint_vel[0::2, None] * vs,
+        "knee_vel": s.joint_vel[1::2, None] * vs,
+    }
+    return body_f, leg_f
+
+
+def network_inputs(cfg, s: Senses) -> jax.Array:
+    """(4, n_in) per-leg input vectors (two_networks) or (1, n_in) for one whole-body network,
+    in the order of `cfg.input_names`."""
+    body_f, leg_f = _features(cfg, s)
+    if cfg.symmetry == "two_networks":
+        cols = [jnp.broadcast_to(body_f[n], (4, INPUTS[n][1])) if INPUTS[n][0] == "body"
+                else leg_f[n] for n in cfg.input_names]
+        return jnp.concatenate(cols, axis=1)
+    cols = [body_f[n] if INPUTS[n][0] == "body" else leg_f[n].reshape(-1)
+            for n in cfg.input_names]
+    return jnp.concatenate(cols)[None]
+
+
+def act(cfg, c: Controller, x: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """Target joint velocities (8,) and the raw network outputs, from inputs `x`."""
+    if cfg.symmetry == "two_networks":
+        w_in, w_out = c.w_in[LEG_NET], c.w_out[LEG_NET]            # (4, n_in, h), (4, h, 2)
+        hid = jnp.tanh(jnp.einsum("li,lih->lh", x, w_in))           # (4, h)
+        out = jnp.tanh(jnp.einsum("lh,lho->lo", hid, w_out))        # (4, 2)
+        targets = out.reshape(8)
+    else:
+        hid = jnp.tanh(x[0] @ c.w_in[0])
+        out = jnp.tanh(hid @ c.w_out[0])                            # (8,) or (4,)
+        targets = out if cfg.symmetry == "single" else out[jnp.array([0, 1, 0, 1, 2, 3, 2, 3])]
+    return targets * cfg.max_joint_speed, out
+
+
+def control(cfg, c: Controller, t, qpos, qvel, grav, friction, strength) -> jax.Array:
+    """One policy step: (8,) target joint velocities at time t."""
+    s = sense(cfg, qpos, qvel, grav, oscillator(t, c), friction, strength)
+    return act(cfg, c, network_inputs(cfg, s))[0]

@@ -1,0 +1,129 @@
+"""Trials: the whole batch of robots stepped at once with `vmap` over `mjx.step`, the policy fused
+into the same `lax.scan` over time steps (paper: "Genetic Algorithm", fitness).
+
+Fitness, walking: (forward x displacement of the torso)^2, zero for backward motion (the paper).
+Fitness, standing: the torso's mean height over the second half of the trial, as a fraction of
+the way from folded (0) to standing straight (1), clipped to [0, 1.5]. It rewards getting up and
+staying up; starting folded, doing nothing scores 0.
+A trial whose state becomes NaN/inf or leaves a plausible range (|x|, |y| > 50 m, z outside
+[-1, 5] m) is *unstable*: it scores 0 and is counted, so NaN never reaches selection.
+"""
+
+from __future__ import annotations
+
+import functools
+
+import jax
+import jax.numpy as jnp
+from mujoco import mjx
+
+from mjx_quad import body, policy
+from mjx_quad.config import TIMESTEP
+from mjx_quad.pytree import pytree_dataclass
+
+
+@pytree_dataclass
+class Outcome:
+    """Per-trial results, each (batch,)."""
+
+    distance: jax.Array   # forward x displacement of the torso (m); 0 if unstable
+    fitness: jax.Array
+    unstable: jax.Array   # bool
+
+
+@pytree_dataclass
+class Perturbation:
+    """Per-trial start-state noise and friction scale, each with a leading (batch,) axis."""
+
+    qpos: jax.Array          # (batch, 8) added to the joint angles
+    qvel: jax.Array          # (batch, 8) added to the joint velocities
+    friction_scale: jax.Array  # (batch,)
+
+
+def no_perturbation(batch: int) -> Perturbation:
+    return Perturbation(qpos=jnp.zeros((batch, 8)), qvel=jnp.zeros((batch, 8)),
+                        friction_scale=jnp.ones(batch))
+
+
+def sample_perturbation(key, batch: int, angle, velocity, friction) -> Perturbation:
+    ka, kv, kf = jax.random.split(key, 3)
+    return Perturbation(
+        qpos=angle * jax.random.normal(ka, (batch, 8)),
+        qvel=velocity * jax.random.normal(kv, (batch, 8)),
+        friction_scale=jnp.maximum(1.0 + friction * jax.random.normal(kf, (batch,)), 0.0))
+
+
+def make_mjx_model(cfg, mj_model=None):
+    """The config's MJX model (solver settings applied), from the default asset if not given."""
+    m = body.configure(mj_model if mj_model is not None else body.load_mj_model(),
+                       cfg.solver_iterations, cfg.ls_iterations)
+    return mjx.put_model(m)
+
+
+def _trial(cfg, mx, phys, genome, pert_qpos, pert_qvel, friction_scale):
+    """One robot, one trial (vmapped by `simulate`)."""
+    if cfg.perturb_friction > 0:
+        m = body.apply_physics(mx, phys, friction_scale)
+    else:
+        m = body.apply_physics(mx, phys)
+    qpos0, qvel0 = body.start_pose(cfg.task)
+    qpos0 = jnp.asarray(qpos0, jnp.float32).at[7:15].add(pert_qpos)
+    qvel0 = jnp.asarray(qvel0, jnp.float32).at[6:14].add(pert_qvel)
+    d = mjx.make_data(m).replace(qpos=qpos0, qvel=qvel0)
+    ctrl = policy.decode(cfg, genome)
+    grav = body.gravity(phys.pitch)
+    steps = cfg.steps
+    half = steps // 2
+
+    def step(carry, i):
+        d, height_sum = carry
+        u = policy.control(cfg, ctrl, i * TIMESTEP, d.qpos, d.qvel, grav, phys.friction,
+                           phys.strength)
+        d = mjx.step(m, d.replace(ctrl=u))
+        height_sum = height_sum + jnp.where(i >= half, d.qpos[2], 0.0)
+        return (d, height_sum), None
+
+    (d, height_sum), _ = jax.lax.scan(step, (d, jnp.float32(0)), jnp.arange(steps))
+    q = d.qpos
+    unstable = ~(jnp.all(jnp.isfinite(q)) & jnp.all(jnp.isfinite(d.qvel))
+                 & (jnp.abs(q[0]) < 50) & (jnp.abs(q[1]) < 50) & (q[2] > -1) & (q[2] < 5))
+    distance = jnp.where(unstable, 0.0, q[0] - qpos0[0])
+    if cfg.task == "walk":
+        fitness = jnp.maximum(distance, 0.0) ** 2
+    else:
+        mean_h = height_sum / (steps - half)
+        frac = (mean_h - body.FOLDED_HEIGHT) / (body.STAND_HEIGHT - body.FOLDED_HEIGHT)
+        fitness = jnp.clip(frac, 0.0, 1.5)
+    fitness = jnp.where(unstable, 0.0, fitness)
+    return Outcome(distance=distance, fitness=fitness, unstable=unstable)
+
+
+def simulate(cfg, mx, phys, genomes: jax.Array, pert: Perturbation) -> Outcome:
+    """Run one trial for each row of `genomes` (batch, genome_size) under `pert`."""
+    run = functools.partial(_trial, cfg, mx, phys)
+    return jax.vmap(run)(genomes, pert.qpos, pert.qvel, pert.friction_scale)
+
+
+def score(cfg, mx, phys, genomes: jax.Array, key) -> tuple[jax.Array, Outcome]:
+    """Fitness (pop,) of each genome: the mean over `cfg.trials` trials, perturbed by draws from
+    `key` when the config perturbs. Also the per-trial outcomes, shaped (pop, trials)."""
+    pop = genomes.shape[0]
+    batch = pop * cfg.trials
+    if cfg.perturbed:
+        pert = sample_perturbation(key, batch, cfg.perturb_angle, cfg.perturb_velocity,
+                                   cfg.perturb_friction)
+    else:
+        pert = no_perturbation(batch)
+    rep = jnp.repeat(genomes, cfg.trials, axis=0)          # (pop * trials, G), trials adjacent
+    out = simulate(cfg, mx, phys, rep, pert)
+    out = jax.tree.map(lambda a: a.reshape(pop, cfg.trials), out)
+    return out.fitness.mean(axis=1), out
+
+
+def robot_steps(cfg, generations: int = 1) -> int:
+    """Simulated robot-steps of `generations` generations."""
+    return cfg.population * cfg.trials * cfg.steps * generations
+
+
+__all__ = ["Outcome", "Perturbation", "make_mjx_model", "simulate", "score", "robot_steps",
+           "no_perturbation", "sample_perturbation"]

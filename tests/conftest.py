@@ -1,0 +1,28 @@
+"""Shared tiny configurations. Compiled programs are cached per Config inside mjx_quad, so every
+test that uses TINY shares one compilation; the session fixture runs the tiny evolution once."""
+
+import os
+
+os.environ.setdefault("JAX_PLATFORMS", "cpu")
+
+import pytest  # noqa: E402
+
+from mjx_quad import Config, evolve  # noqa: E402
+
+# 6 genomes (2 elites), 0.5 s trials (100 steps), 4 generations in chunks of 2.
+TINY = Config(population=6, elite_fraction=0.34, generations=4, chunk=2, trial_seconds=0.5,
+              retrials=2, seed=3)
+# the same, scored on 2 perturbed trials per genome
+TINY_TRIALS = Config(population=6, elite_fraction=0.34, generations=2, chunk=2,
+                     trial_seconds=0.5, retrials=2, trials=2, perturb_angle=0.05,
+                     perturb_velocity=0.1, seed=3)
+
+
+@pytest.fixture(scope="session")
+def tiny_result():
+    return evolve(TINY, progress=None)
+
+
+@pytest.fixture(scope="session")
+def tiny_trials_result():
+    return evolve(TINY_TRIALS, progress=None)

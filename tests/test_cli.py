@@ -1,0 +1,37 @@
+import subprocess
+import sys
+
+from mjx_quad import Result, cli
+
+from conftest import TINY
+
+
+def _run(*args):
+    return subprocess.run([sys.executable, "-m", "mjx_quad", *args], capture_output=True, text=True,
+                          timeout=300)
+
+
+def test_bad_config_is_one_line_exit_2():
+    p = _run("evolve", "--population", "1")
+    assert p.returncode == 2
+    assert p.stderr.strip().count("\n") == 0 and "population" in p.stderr
+    assert "Traceback" not in p.stderr
+    p = _run("evolve", "--set", "frction=0.3")
+    assert p.returncode == 2 and "frction" in p.stderr
+
+
+def test_show_bad_result_dir(tmp_path):
+    p = _run("show", str(tmp_path))
+    assert p.returncode == 2 and "missing" in p.stderr
+
+
+def test_cli_evolve_writes_result(tmp_path, capsys):
+    # same Config as TINY, so the compiled program is shared with the other tests
+    args = ["evolve", "--preset", "paper", "--population", "6", "--generations", "4",
+            "--trial-seconds", "0.5", "--seed", "3", "--set", "elite_fraction=0.34",
+            "--set", "chunk=2", "--set", "retrials=2", "-o", str(tmp_path / "r")]
+    assert cli.main(args) == 0
+    out = capsys.readouterr().out
+    assert "gen    2/4" in out and "robot-steps/s" in out
+    r = Result.load(tmp_path / "r")
+    assert r.config == TINY

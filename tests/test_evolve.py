@@ -1,0 +1,95 @@
+import dataclasses
+import subprocess
+import sys
+
+import jax
+import numpy as np
+import pytest
+
+from mjx_quad import Config, Result, ResultError, evaluate, evolve
+from mjx_quad import evolve as evolve_mod
+from mjx_quad import rollout
+
+from conftest import TINY, TINY_TRIALS
+
+
+def test_history_shapes_and_invariants(tiny_result):
+    h = tiny_result.history
+    for k in ("best", "mean", "min", "best_so_far", "best_distance", "unstable"):
+        assert h[k].shape == (TINY.generations,), k
+    assert h["best_genome"].shape == (TINY.generations, TINY.genome_size)
+    assert np.all(np.diff(h["best_so_far"]) >= 0)
+    assert np.all(h["min"] <= h["mean"]) and np.all(h["mean"] <= h["best"])
+    assert np.all(np.isfinite(h["best"]))
+    assert tiny_result.final_population.shape == (TINY.population, TINY.genome_size)
+    assert tiny_result.best_fitness == pytest.approx(h["best_so_far"][-1])
+    assert len(tiny_result.fragility["distances"]) == TINY.retrials
+
+
+def test_same_seed_same_history(tiny_result):
+    again = evolve(TINY, progress=None)
+    for k, v in tiny_result.history.items():
+        np.testing.assert_array_equal(again.history[k], v, err_msg=k)
+    np.testing.assert_array_equal(again.best_genome, tiny_result.best_genome)
+
+
+def test_evaluate_reproduces_recorded_fitness(tiny_result):
+    r = tiny_result
+    f = evaluate(TINY, r.best_population, r.best_trial_key)
+    assert f[r.best_index] == pytest.approx(r.best_fitness, rel=0, abs=0)
+    g = evaluate(TINY, r.final_population, r.final_trial_key)
+    fresh = slice(TINY.num_elites, None)   # elite slots hold carried scores
+    np.testing.assert_array_equal(g[fresh], r.final_fitness[fresh])
+
+
+def test_elites_survive_unchanged():
+    cfg = TINY
+    mx = evolve_mod._default_model(cfg)
+    gen = jax.jit(evolve_mod.make_generation(cfg, mx))
+    s0 = evolve_mod.init_state(cfg)
+    s1, m1 = gen(s0, evolve_mod.params_from_config(cfg))
+    s2, m2 = gen(s1, evolve_mod.params_from_config(cfg))
+    order = np.argsort(-np.asarray(s1.last_fitness), kind="stable")
+    e = cfg.num_elites
+    np.testing.assert_array_equal(np.asarray(s1.population[:e]), np.asarray(s0.population)[order[:e]])
+    np.testing.assert_array_equal(np.asarray(s1.carried_fitness[:e]), np.asarray(s1.last_fitness)[order[:e]])
+    # carried forward, not re-scored: the elites' fitness in generation 2 is the recorded one
+    np.testing.assert_array_equal(np.asarray(s2.last_fitness[:e]), np.asarray(s1.carried_fitness[:e]))
+    assert s2.population.shape == s0.population.shape
+
+
+def test_trials_rescore_elites(tiny_trials_result):
+    r = tiny_trials_result
+    assert TINY_TRIALS.rescore_elites
+    f = evaluate(TINY_TRIALS, r.final_population, r.final_trial_key)
+    np.testing.assert_array_equal(f, r.final_fitness)          # every slot freshly scored
+    assert np.all(np.diff(r.history["best_so_far"]) >= 0)
+
+
+def test_short_run_improves_on_first_generation():
+    cfg = Config(population=10, generations=6, chunk=3, trial_seconds=1.0, retrials=2, seed=1)
+    r = evolve(cfg, progress=None)
+    assert r.history["best_so_far"][-1] > r.history["best"][0]
+    assert r.history["mean"][-1] > r.history["mean"][0]
+
+
+def test_result_round_trip(tiny_result, tmp_path):
+    path = tiny_result.save(tmp_path / "run")
+    back = Result.load(path)
+    assert back.config == TINY
+    np.testing.assert_array_equal(back.best_genome, tiny_result.best_genome)
+    np.testing.assert_array_equal(back.history["best"], tiny_result.history["best"])
+    assert (path / "history.csv").read_text().startswith("generation,")
+    # overwrite in place works, and a result of another layout is refused
+    tiny_result.save(path)
+    cfg_text = (path / "config.json").read_text().replace('"minimal"', '"full"')
+    (path / "config.json").write_text(cfg_text)
+    with pytest.raises(ResultError, match="genome"):
+        Result.load(path)
+    with pytest.raises(ResultError, match="missing"):
+        Result.load(tmp_path / "nowhere")
+
+
+def test_evaluate_rejects_wrong_shape():
+    with pytest.raises(ValueError, match="67"):
+        evaluate(TINY, np.zeros((3, 180)))

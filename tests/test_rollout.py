@@ -1,0 +1,81 @@
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from mjx_quad import body, evaluate, ga, rollout
+from mjx_quad.body import AssetError
+
+from conftest import TINY, TINY_TRIALS
+
+
+@pytest.fixture(scope="module")
+def genomes():
+    return np.asarray(ga.init_population(TINY, jax.random.PRNGKey(0)))
+
+
+def test_real_rollout_is_finite_and_moves(genomes):
+    mx = rollout.make_mjx_model(TINY)
+    big = genomes.copy()
+    big[:, :TINY.num_weights] *= 8.0      # vigorous controllers
+    out = jax.jit(lambda g: rollout.simulate(TINY, mx, body.physics_from_config(TINY), g,
+                                             rollout.no_perturbation(g.shape[0])))(jnp.asarray(big))
+    d = np.asarray(out.distance)
+    assert d.shape == (6,) and np.all(np.isfinite(d)) and not np.any(np.asarray(out.unstable))
+    assert np.abs(d).max() > 1e-3          # the robots do move
+
+
+def test_evaluate_matches_fitness_definition(genomes):
+    f = evaluate(TINY, genomes)
+    assert f.shape == (6,) and np.all(f >= 0) and np.all(np.isfinite(f))
+
+
+def test_backward_motion_scores_zero():
+    # up a steep, slippery slope with the networks silent, the robot slides back down
+    cfg = dataclasses.replace(TINY, pitch=0.45, friction=0.05)
+    g = np.asarray(ga.init_population(cfg, jax.random.PRNGKey(0)))
+    g[:, :cfg.num_weights] = 0.0
+    mx = rollout.make_mjx_model(cfg)
+    fit, out = rollout.score(cfg, mx, body.physics_from_config(cfg), jnp.asarray(g[:2]), None)
+    assert np.all(np.asarray(out.distance) < -1e-3)
+    np.testing.assert_array_equal(np.asarray(fit), 0.0)
+
+
+def test_physical_parameters_act_as_arrays():
+    mx = rollout.make_mjx_model(TINY)
+    phys = body.Physics(friction=jnp.float32(0.7), pitch=jnp.float32(0.2), strength=jnp.float32(2.5))
+    m = body.apply_physics(mx, phys)
+    np.testing.assert_allclose(np.asarray(m.pair_friction[:, :2]), 0.7)
+    np.testing.assert_allclose(np.asarray(m.actuator_forcerange), [[-2.5, 2.5]] * 8)
+    g = np.asarray(m.opt.gravity)
+    np.testing.assert_allclose(np.linalg.norm(g), 9.81, rtol=1e-6)
+    np.testing.assert_allclose(g[0] / g[2], 0.2, rtol=1e-5)   # up hill: gravity pulls back
+
+
+def test_trials_fitness_is_mean_of_perturbed_trials():
+    cfg = TINY_TRIALS
+    g = jnp.asarray(ga.init_population(cfg, jax.random.PRNGKey(4)))
+    g = g.at[:, :cfg.num_weights].multiply(6.0)
+    mx = rollout.make_mjx_model(cfg)
+    phys = body.physics_from_config(cfg)
+    key = jax.random.PRNGKey(9)
+    fit, out = jax.jit(lambda g, k: rollout.score(cfg, mx, phys, g, k))(g, key)
+    per_trial = np.asarray(out.fitness)
+    assert per_trial.shape == (6, 2)
+    np.testing.assert_allclose(np.asarray(fit), per_trial.mean(axis=1), rtol=1e-6)
+    assert np.abs(per_trial[:, 0] - per_trial[:, 1]).max() > 0     # the trials really differ
+
+
+def test_missing_asset_and_names(tmp_path):
+    with pytest.raises(AssetError, match="not found"):
+        body.load_mj_model(tmp_path / "nope.xml")
+    bad = tmp_path / "bad.xml"
+    bad.write_text("<mujoco><worldbody><body")
+    with pytest.raises(AssetError, match="cannot load"):
+        body.load_mj_model(bad)
+    lacking = tmp_path / "lacking.xml"
+    lacking.write_text(body.ASSET.read_text().replace('name="rr_knee"', 'name="rr_elbow"'))
+    with pytest.raises(AssetError, match="rr_knee"):
+        body.load_mj_model(lacking)
