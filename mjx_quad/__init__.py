@@ -15,7 +15,7 @@ if _os.environ.get("MJX_QUAD_DETERMINISTIC", "1") != "0":
         _os.environ["XLA_FLAGS"] = (_flags + " --xla_gpu_deterministic_ops=true").strip()
 
 from mjx_quad.config import Config, ConfigError, preset  # noqa: E402
-from mjx_quad.evolve import evaluate, evolve, retrial  # noqa: E402
+from mjx_quad.evolution import evaluate, evolve, retrial  # noqa: E402
 from mjx_quad.result import Result, ResultError  # noqa: E402
 
 __all__ = ["Config", "ConfigError", "Result", "ResultError", "evaluate", "evolve", "preset",

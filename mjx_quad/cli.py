@@ -68,7 +68,7 @@ def _config(args):
 
 def _evolve(args) -> int:
     cfg = _config(args)
-    from mjx_quad.evolve import evolve
+    from mjx_quad.evolution import evolve
     out = Path(args.out or f"runs/{args.preset}-s{cfg.seed}-{time.strftime('%Y%m%d-%H%M%S')}")
     print(f"mjx-quad: preset {args.preset}: population {cfg.population}, {cfg.generations} "
           f"generations, {cfg.trial_seconds:g} s trials x {cfg.trials}, inputs {cfg.inputs} "

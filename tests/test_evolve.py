@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from mjx_quad import Config, Result, ResultError, evaluate, evolve
-from mjx_quad import evolve as evolve_mod
+import mjx_quad.evolution as evolve_mod
 from mjx_quad import rollout
 
 from conftest import TINY, TINY_TRIALS

@@ -13,7 +13,7 @@ from conftest import TINY, TINY_TRIALS
 
 @pytest.fixture(scope="module")
 def genomes():
-    return np.asarray(ga.init_population(TINY, jax.random.PRNGKey(0)))
+    return np.array(ga.init_population(TINY, jax.random.PRNGKey(0)))
 
 
 def test_real_rollout_is_finite_and_moves(genomes):
@@ -35,7 +35,7 @@ def test_evaluate_matches_fitness_definition(genomes):
 def test_backward_motion_scores_zero():
     # up a steep, slippery slope with the networks silent, the robot slides back down
     cfg = dataclasses.replace(TINY, pitch=0.45, friction=0.05)
-    g = np.asarray(ga.init_population(cfg, jax.random.PRNGKey(0)))
+    g = np.array(ga.init_population(cfg, jax.random.PRNGKey(0)))
     g[:, :cfg.num_weights] = 0.0
     mx = rollout.make_mjx_model(cfg)
     fit, out = rollout.score(cfg, mx, body.physics_from_config(cfg), jnp.asarray(g[:2]), None)

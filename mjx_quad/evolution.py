@@ -157,20 +157,33 @@ def evolve(cfg: Config, *, progress: Callable[[str], None] | None = print,
     history = {k: np.concatenate([m[k] for m in chunks]) for k in chunks[0]}
     fragility = retrial(cfg, np.asarray(state.best_genome), mx=None if mj_model is None else mx)
     if progress is not None:
-        progress(f"best fitness {float(state.best_fitness):.4f} (generation "
-                 f"{int(state.best_generation)}); {cfg.retrials} perturbed re-trials: distance "
-                 f"{fragility['mean']:.3f} +- {fragility['std']:.3f} m "
-                 f"(min {fragility['min']:.3f}, max {fragility['max']:.3f})")
-    s = jax.device_get(state)
+        progress(fragility_line(float(state.best_fitness), int(state.best_generation), fragility))
+    timing = {"wall_s": time.perf_counter() - t_start, "first_chunk_s": compile_s,
+              "backend": jax.default_backend()}
+    return build_result(cfg, jax.device_get(state), history, fragility, timing)
+
+
+def fragility_line(best_fitness: float, best_generation: int, f: dict) -> str:
+    return (f"best fitness {best_fitness:.4f} (generation {best_generation}); "
+            f"{len(f['distances'])} perturbed re-trials: distance {f['mean']:.3f} +- "
+            f"{f['std']:.3f} m (min {f['min']:.3f}, max {f['max']:.3f})")
+
+
+def build_result(cfg: Config, s: GAState, history: dict, fragility: dict, timing: dict) -> Result:
+    """A Result from a final (host) state of one run."""
     return Result(
         config=cfg, history=history, best_genome=np.asarray(s.best_genome),
         best_fitness=float(s.best_fitness), best_generation=int(s.best_generation),
         best_index=int(s.best_index), best_population=np.asarray(s.best_population),
         best_trial_key=np.asarray(s.best_trial_key),
         final_population=np.asarray(s.last_population), final_fitness=np.asarray(s.last_fitness),
-        final_trial_key=np.asarray(s.last_trial_key), fragility=fragility,
-        timing={"wall_s": time.perf_counter() - t_start, "first_chunk_s": compile_s,
-                "backend": jax.default_backend()})
+        final_trial_key=np.asarray(s.last_trial_key), fragility=fragility, timing=timing)
+
+
+def summarize_distances(d: np.ndarray, unstable: np.ndarray, angle: float) -> dict:
+    return {"distances": d.tolist(), "mean": float(d.mean()), "std": float(d.std()),
+            "min": float(d.min()), "max": float(d.max()), "unstable": int(unstable.sum()),
+            "angle": angle}
 
 
 def evaluate(cfg: Config, genomes, key=None, *, mj_model=None) -> np.ndarray:
@@ -233,7 +246,4 @@ def retrial(cfg: Config, genome, n: int | None = None, angle: float | None = Non
     key = jax.random.PRNGKey(cfg.seed + 7919) if key is None else key
     run = _cached_retrial(cfg, n, float(angle), mx)
     out = jax.device_get(run(jnp.asarray(genome, jnp.float32), key))
-    d = np.asarray(out.distance)
-    return {"distances": d.tolist(), "mean": float(d.mean()), "std": float(d.std()),
-            "min": float(d.min()), "max": float(d.max()), "unstable": int(out.unstable.sum()),
-            "angle": angle}
+    return summarize_distances(np.asarray(out.distance), np.asarray(out.unstable), angle)
