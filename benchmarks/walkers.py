@@ -36,7 +36,7 @@ def main() -> None:
     wall = time.perf_counter() - t0
     print(f"\n{a.preset} preset {over}, {a.seeds} seeds x {a.generations} generations, "
           f"device {jax.devices()[0].device_kind}, wall {wall:.0f} s")
-    print("| seed | best fitness | best distance (m) | re-trials mean +- std (m) | min (m) | pass |")
+    print("| seed | best fitness | rms distance (m) | re-trials mean +- std (m) | min (m) | pass |")
     print("|---|---|---|---|---|---|")
     passed = 0
     for r in results:
