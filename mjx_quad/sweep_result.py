@@ -1,0 +1,110 @@
+"""A sweep's results: per-run Results plus the grid, with statistics over seeds (mean and 95%
+confidence interval, as in the paper's Figure 5), saved as one directory:
+
+  sweep.json          name, base config, grid, seeds, which point each run belongs to
+  summary.csv         one row per run: point values, seed, final fitness, re-trial distance
+  points.csv          one row per point: mean and 95% CI over seeds, plateau generation
+  runs/NNNN/          each run's Result directory (Result.load reads it)
+  *.png               figures (mjx_quad.sweep_figures)
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from mjx_quad.config import Config
+from mjx_quad.result import Result, ResultError
+
+# two-sided 95% Student t quantiles t_{0.975, df} for df = 1..30; above 30 the normal 1.96
+_T975 = [12.706, 4.303, 3.182, 2.776, 2.571, 2.447, 2.365, 2.306, 2.262, 2.228, 2.201, 2.179,
+         2.160, 2.145, 2.131, 2.120, 2.110, 2.101, 2.093, 2.086, 2.080, 2.074, 2.069, 2.064,
+         2.060, 2.056, 2.052, 2.048, 2.045, 2.042]
+
+
+def mean_ci95(x) -> tuple[float, float]:
+    """Mean and half-width of its 95% confidence interval (Student t; 0 for one sample)."""
+    x = np.asarray(x, float)
+    n = len(x)
+    if n < 2:
+        return float(x.mean()) if n else math.nan, 0.0
+    t = _T975[n - 2] if n - 1 <= 30 else 1.96
+    return float(x.mean()), float(t * x.std(ddof=1) / math.sqrt(n))
+
+
+def plateau_generation(best_so_far: np.ndarray, fraction: float = 0.95) -> int:
+    """First generation whose best-so-far reaches `fraction` of the run's final best."""
+    final = best_so_far[-1]
+    if final <= 0:
+        return len(best_so_far)
+    return int(np.argmax(best_so_far >= fraction * final))
+
+
+@dataclasses.dataclass
+class SweepResult:
+    name: str
+    base: Config
+    grid: dict[str, list[Any]]
+    seeds: list[int]
+    points: list[dict[str, Any]]
+    point_of_run: list[int]
+    results: list[Result]
+    wall_s: float = 0.0
+
+    def runs_of(self, point: int) -> list[Result]:
+        return [r for r, p in zip(self.results, self.point_of_run) if p == point]
+
+    def point_label(self, point: int) -> str:
+        return ", ".join(f"{k}={v}" for k, v in self.points[point].items()) or "base"
+
+    def point_stats(self) -> list[dict[str, Any]]:
+        """Per point: final best fitness and re-trial distance, mean and 95% CI over seeds, and
+        the mean generation at which runs reached 95% of their final best."""
+        rows = []
+        for p, values in enumerate(self.points):
+            runs = self.runs_of(p)
+            fit_m, fit_ci = mean_ci95([r.best_fitness for r in runs])
+            dist_m, dist_ci = mean_ci95([r.fragility["mean"] for r in runs])
+            plateau = [plateau_generation(r.history["best_so_far"]) for r in runs]
+            rows.append({**values, "runs": len(runs), "fitness_mean": fit_m, "fitness_ci95": fit_ci,
+                         "retrial_distance_mean": dist_m, "retrial_distance_ci95": dist_ci,
+                         "plateau_generation_mean": float(np.mean(plateau))})
+        return rows
+
+    def save(self, path) -> Path:
+        path = Path(path)
+        (path / "runs").mkdir(parents=True, exist_ok=True)
+        meta = {"name": self.name, "base": self.base.to_dict(), "grid": self.grid,
+                "seeds": self.seeds, "points": self.points, "point_of_run": self.point_of_run,
+                "wall_s": self.wall_s}
+        for i, r in enumerate(self.results):
+            r.save(path / "runs" / f"{i:04d}")
+        rows = [",".join(["run", "point", "seed", *self.grid, "best_fitness", "retrial_mean",
+                          "retrial_std"])]
+        for i, (r, p) in enumerate(zip(self.results, self.point_of_run)):
+            vals = [str(self.points[p][k]) for k in self.grid]
+            rows.append(",".join([str(i), str(p), str(r.config.seed), *vals, f"{r.best_fitness:.6g}",
+                                  f"{r.fragility['mean']:.6g}", f"{r.fragility['std']:.6g}"]))
+        (path / "summary.csv").write_text("\n".join(rows) + "\n")
+        stats = self.point_stats()
+        cols = list(stats[0]) if stats else []
+        (path / "points.csv").write_text(
+            "\n".join([",".join(cols)] + [",".join(str(s[c]) for c in cols) for s in stats]) + "\n")
+        (path / "sweep.json").write_text(json.dumps(meta, indent=2, default=str))
+        return path
+
+    @classmethod
+    def load(cls, path) -> "SweepResult":
+        path = Path(path)
+        if not (path / "sweep.json").is_file():
+            raise ResultError(f"{path} is not a sweep directory: sweep.json is missing")
+        meta = json.loads((path / "sweep.json").read_text())
+        results = [Result.load(path / "runs" / f"{i:04d}") for i in range(len(meta["point_of_run"]))]
+        return cls(name=meta["name"], base=Config.from_dict(meta["base"]), grid=meta["grid"],
+                   seeds=meta["seeds"], points=meta["points"], point_of_run=meta["point_of_run"],
+                   results=results, wall_s=meta.get("wall_s", 0.0))
