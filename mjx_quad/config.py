@@ -65,6 +65,9 @@ class Config:
     ls_iterations: int = 6
     # loop
     chunk: int = 10                      # generations per jitted call (progress granularity)
+    checkpoint_every: int = 10           # generations between checkpoints (rounded up to whole
+                                         # chunks; 0: only the last) when evolve has a directory
+    keep_checkpoints: int = 3            # the newest checkpoints kept on disk
 
     def __post_init__(self) -> None:
         _validate(self)
@@ -178,8 +181,12 @@ def _validate(c: Config) -> None:
         v = getattr(c, name)
         if not _is_int(v) or v < 1:
             _fail(name, v, "a positive integer")
-    if not _is_int(c.seed) or c.seed < 0:
-        _fail("seed", c.seed, "a non-negative integer")
+    if not _is_int(c.seed) or not 0 <= c.seed < 2**31:
+        _fail("seed", c.seed, "an integer in [0, 2**31)")
+    if not _is_int(c.checkpoint_every) or c.checkpoint_every < 0:
+        _fail("checkpoint_every", c.checkpoint_every, "a non-negative integer (0: last chunk only)")
+    if not _is_int(c.keep_checkpoints) or c.keep_checkpoints < 1:
+        _fail("keep_checkpoints", c.keep_checkpoints, "a positive integer")
     if not _is_num(c.elite_fraction) or not 0 <= c.elite_fraction < 1:
         _fail("elite_fraction", c.elite_fraction, "a number in [0, 1)")
     if c.population < 2:

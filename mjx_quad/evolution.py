@@ -1,5 +1,6 @@
 """One generation as a pure function, generations in a jitted `lax.scan`, and `evolve(cfg)`: the
-thin, impure Python loop over chunks of generations that shows progress and builds the Result.
+thin, impure Python loop over chunks of generations that shows progress, checkpoints (with
+`mjx_quad.checkpoint`, resumable bit for bit) and builds the Result.
 
 Elite scores: with unperturbed trials (the paper's setting) a genome's trial is deterministic, so
 an elite's score is carried forward instead of being re-scored at a new batch position (which, the
@@ -10,8 +11,13 @@ generation, so the best-of-generation may fall while the best-so-far never does.
 
 from __future__ import annotations
 
+import contextlib
+import dataclasses
 import functools
+import os
 import time
+import warnings
+from pathlib import Path
 from typing import Callable
 
 import jax
@@ -19,6 +25,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from mjx_quad import body, ga, rollout
+from mjx_quad import checkpoint as ckpt
+from mjx_quad import result as result_mod
 from mjx_quad.config import Config
 from mjx_quad.pytree import pytree_dataclass
 from mjx_quad.result import Result
@@ -73,8 +81,11 @@ def make_generation(cfg: Config, mx) -> Callable:
         key, k_trial, k_next = jax.random.split(state.key, 3)
         fresh, outcome = rollout.score(cfg, mx, params.physics, state.population, k_trial)
         fitness = fresh if cfg.rescore_elites else jnp.where(state.carried, state.carried_fitness, fresh)
+        old = state.carried & (not cfg.rescore_elites)     # (pop,) slots with a carried score
+        # a genome with a trial that blew up (scored 0) is never an elite, parent or best-so-far
+        blew_up = outcome.unstable.any(axis=1) & ~old
         # the best freshly scored genome of this generation (carried scores are old news)
-        scored = jnp.where(state.carried & (not cfg.rescore_elites), -jnp.inf, fresh)
+        scored = jnp.where(old | blew_up, -jnp.inf, fresh)
         i = jnp.argmax(scored)
         better = scored[i] > state.best_fitness
         pick = lambda new, old: jnp.where(better, new, old)
@@ -85,8 +96,9 @@ def make_generation(cfg: Config, mx) -> Callable:
             "best_distance": distance[g_best], "mean_distance": distance.mean(),
             "unstable": outcome.unstable.sum(), "best_genome": state.population[g_best],
         }
-        population, carried_fitness, carried = ga.reproduce(cfg, k_next, state.population,
-                                                            fitness, params.ga)
+        population, carried_fitness, carried = ga.reproduce(
+            cfg, k_next, state.population, jnp.where(blew_up, -1.0, fitness), params.ga)
+        carried_fitness = jnp.maximum(carried_fitness, 0.0)   # an unstable elite (if it must be)
         state = GAState(
             population=population, carried_fitness=carried_fitness, carried=carried, key=key,
             generation=state.generation + 1,
@@ -126,12 +138,20 @@ def progress_line(cfg: Config, gen: int, m: dict, steps_per_s: float) -> str:
             f"unstable {int(m['unstable'][-1])}  {steps_per_s:,.0f} robot-steps/s")
 
 
-def evolve(cfg: Config, *, progress: Callable[[str], None] | None = print,
-           mj_model=None) -> Result:
+def evolve(cfg: Config, *, progress: Callable[[str], None] | None = print, mj_model=None,
+           checkpoint_dir: str | os.PathLike | None = None,
+           resume: str | os.PathLike | None = None) -> Result:
     """Evolve a population for `cfg.generations` generations and return the Result.
 
     Impure driver: the generations run in jitted `lax.scan` chunks; between chunks this loop
-    prints a progress line. The same config and seed give the same Result on the same device.
+    prints a progress line and, with a `checkpoint_dir`, saves the complete GA state and the
+    history every `cfg.checkpoint_every` generations (rounded up to whole chunks) and after the
+    last chunk, and mirrors the history to `checkpoint_dir/history.csv`. There a SIGINT or
+    SIGTERM stops the run at the end of the chunk it is in, saves a checkpoint and raises
+    `checkpoint.Interrupted`. `resume=DIR` continues the run checkpointed in DIR from its newest
+    intact checkpoint (refusing a config that differs) and keeps checkpointing there unless
+    `checkpoint_dir` says otherwise. The same config and seed give the same Result on the same
+    device, interrupted and resumed or not.
     """
     params = params_from_config(cfg)
     length = chunk_length(cfg)
@@ -140,30 +160,110 @@ def evolve(cfg: Config, *, progress: Callable[[str], None] | None = print,
     else:
         mx = rollout.make_mjx_model(cfg, mj_model)
         run = make_chunk(cfg, mx, length)
-    state = init_state(cfg)
-    chunks, t_start = [], time.perf_counter()
-    compile_s = None
-    for c in range(cfg.generations // length):
-        t0 = time.perf_counter()
-        state, metrics = run(state, params)
-        metrics = jax.device_get(metrics)
-        dt = time.perf_counter() - t0
-        if compile_s is None:
-            compile_s = dt
-        chunks.append(metrics)
-        if progress is not None:
-            progress(progress_line(cfg, (c + 1) * length, metrics,
-                                   rollout.robot_steps(cfg, length) / dt))
-    history = {k: np.concatenate([m[k] for m in chunks]) for k in chunks[0]}
+    report = progress if progress is not None else (lambda line: warnings.warn(line, stacklevel=3))
+    store_dir = checkpoint_dir if checkpoint_dir is not None else resume
+    t_start = time.perf_counter()
+    with contextlib.ExitStack() as stack:
+        store = None
+        if store_dir is not None:
+            if resume is None and ckpt.has_checkpoints(store_dir):
+                raise ckpt.CheckpointError(
+                    f"{store_dir} already holds checkpoints of a run; pass resume={str(store_dir)!r}"
+                    " to continue it, or choose another directory")
+            store = stack.enter_context(ckpt.Checkpoints(store_dir, keep=cfg.keep_checkpoints))
+        state, chunks, start = init_state(cfg), [], 0
+        if resume is not None:
+            state, chunks, start = _restore(cfg, resume, store, mx, report)
+        stop = stack.enter_context(ckpt.StopOnSignal(enabled=store is not None))
+        every = -(-cfg.checkpoint_every // length) if cfg.checkpoint_every else 0
+        n_chunks, compile_s = cfg.generations // length, None
+        for c in range(start // length, n_chunks):
+            t0 = time.perf_counter()
+            state, metrics = run(state, params)
+            metrics = jax.device_get(metrics)
+            dt = time.perf_counter() - t0
+            compile_s = dt if compile_s is None else compile_s
+            chunks.append(metrics)
+            gen = (c + 1) * length
+            if progress is not None:
+                progress(progress_line(cfg, gen, metrics, rollout.robot_steps(cfg, length) / dt))
+            done = c + 1 == n_chunks
+            if store is not None and (done or stop.requested or (every and (c + 1) % every == 0)):
+                _save(cfg, store, gen, state, chunks, mx)
+            if stop.requested and not done:
+                raise ckpt.Interrupted(gen, store.run_dir, stop.signal_name)
+    history = _history(chunks)
     fragility = retrial(cfg, np.asarray(state.best_genome), mx=None if mj_model is None else mx)
     if progress is not None:
         progress(fragility_line(float(state.best_fitness), int(state.best_generation), fragility))
+    for line in instability_warnings(cfg, history, int(state.best_generation)):
+        report(line)
     timing = {"wall_s": time.perf_counter() - t_start, "first_chunk_s": compile_s,
-              "backend": jax.default_backend()}
+              "backend": jax.default_backend(), "resumed_from": start if resume else None}
     return build_result(cfg, jax.device_get(state), history, fragility, timing)
 
 
+# Config fields that do not change what a run computes: a resumed run may set them differently.
+RESUME_FREE = ("checkpoint_every", "keep_checkpoints")
+
+
+def _history(chunks: list[dict]) -> dict[str, np.ndarray]:
+    return {k: np.concatenate([m[k] for m in chunks]) for k in chunks[0]} if chunks else {}
+
+
+def _model_digest(mx) -> str:
+    """A fingerprint of the MJX model (body and solver settings), so a resumed run refuses another
+    body."""
+    leaves = [np.asarray(x) for x in jax.tree.leaves(mx) if hasattr(x, "dtype")]
+    return ckpt.digest(leaves)
+
+
+def _save(cfg: Config, store, gen: int, state: GAState, chunks: list[dict], mx) -> None:
+    history = _history(chunks)
+    store.save(gen, state, history, cfg.to_dict(), extra={"model": _model_digest(mx)})
+    # the on-disk history mirrors the newest checkpoint (written after it is committed)
+    result_mod.write_history_csv(store.run_dir / "history.csv", history)
+
+
+def _restore(cfg: Config, resume, store, mx, report) -> tuple[GAState, list[dict], int]:
+    source = store if store is not None and store.run_dir == Path(resume) else None
+    with contextlib.ExitStack() as stack:
+        if source is None:
+            source = stack.enter_context(ckpt.Checkpoints(resume, keep=cfg.keep_checkpoints))
+        r = source.restore(jax.eval_shape(lambda: init_state(cfg)), config=cfg.to_dict(),
+                           ignore=RESUME_FREE)
+    for line in r.skipped:
+        report(f"warning: {line}")
+    if r.extra.get("model") != _model_digest(mx):
+        raise ckpt.CheckpointError(f"checkpoint {source.root / str(r.step)} was saved with another "
+                                   "body or solver model than this run's")
+    if r.step % chunk_length(cfg) or int(r.state.generation) != r.step:
+        raise ckpt.CheckpointError(f"checkpoint {source.root / str(r.step)} is not at a chunk "
+                                   f"boundary of this config (chunk length {chunk_length(cfg)})")
+    state = jax.tree.map(jnp.asarray, r.state)
+    report(f"resumed from generation {r.step} ({source.root / str(r.step)})")
+    return state, ([r.history] if r.history else []), r.step
+
+
+def instability_warnings(cfg: Config, history: dict, best_generation: int) -> list[str]:
+    """Warnings for a run in which trials blew up (scored 0, never selected), so that a run that
+    mostly measured numerical failure is not mistaken for a result."""
+    out = []
+    bad = int(np.sum(history.get("unstable", 0)))
+    total = len(history.get("unstable", ())) * cfg.population * cfg.trials
+    if bad:
+        out.append(f"warning: {bad} of {total} trials ({100 * bad / total:.1f}%) became unstable "
+                   "(NaN, infinite or implausible state) and scored 0; if that is many, check "
+                   "friction, joint_strength, max_joint_speed and the solver iterations")
+    if best_generation < 0:
+        out.append("warning: no genome was ever scored with every trial stable: the run has no "
+                   "best genome (best_generation -1)")
+    return out
+
+
 def fragility_line(best_fitness: float, best_generation: int, f: dict) -> str:
+    if best_generation < 0:
+        return "no stable genome was scored in this run"
     return (f"best fitness {best_fitness:.4f} (generation {best_generation}); "
             f"{len(f['distances'])} perturbed re-trials: distance {f['mean']:.3f} +- "
             f"{f['std']:.3f} m (min {f['min']:.3f}, max {f['max']:.3f})")
@@ -206,31 +306,59 @@ def evaluate(cfg: Config, genomes, key=None, *, mj_model=None) -> np.ndarray:
     return np.asarray(fit)
 
 
-# Compiled programs for the default asset, shared by every call with an equal config (tests,
-# notebooks and sweeps re-use them instead of recompiling).
-@functools.lru_cache(maxsize=16)
+# Config fields that never enter a compiled generation, score or re-trial: the loop's, the
+# seed (it is in the state) and those that enter as `Params` arrays. Configs that differ only in
+# these share compiled programs.
+NOT_COMPILED = ("generations", "seed", "chunk", "checkpoint_every", "keep_checkpoints",
+                "retrials", "retrial_angle", "friction", "pitch", "joint_strength",
+                "mutation_rate", "mutation_scale", "init_weight_scale", "init_output_scale")
+
+
+def _program_config(cfg: Config) -> Config:
+    """The config with every field in `NOT_COMPILED` at its default: the compiled-program key."""
+    return dataclasses.replace(cfg, **{f: getattr(Config, f) for f in NOT_COMPILED})
+
+
+# Compiled programs for the default asset, shared by every call whose config has the same
+# `_program_config` (tests, notebooks and sweeps re-use them instead of recompiling).
 def _default_model(cfg: Config):
+    return _model_for(_program_config(cfg))
+
+
+@functools.lru_cache(maxsize=16)
+def _model_for(cfg: Config):
     return rollout.make_mjx_model(cfg)
 
 
-@functools.lru_cache(maxsize=16)
 def _cached_chunk(cfg: Config, length: int):
-    return make_chunk(cfg, _default_model(cfg), length)
+    return _chunk_for(_program_config(cfg), length)
 
 
 @functools.lru_cache(maxsize=16)
+def _chunk_for(cfg: Config, length: int):
+    return make_chunk(cfg, _model_for(cfg), length)
+
+
 def _cached_score(cfg: Config):
-    mx = _default_model(cfg)
+    return _score_for(_program_config(cfg))
+
+
+@functools.lru_cache(maxsize=16)
+def _score_for(cfg: Config):
+    mx = _model_for(cfg)
     return jax.jit(lambda phys, g, k: rollout.score(cfg, mx, phys, g, k))
 
 
-@functools.lru_cache(maxsize=16)
 def _cached_retrial(cfg: Config, n: int, angle: float, mx=None):
-    mx = _default_model(cfg) if mx is None else mx
-    phys = body.physics_from_config(cfg)
+    return _retrial_for(_program_config(cfg), n, angle, mx)
+
+
+@functools.lru_cache(maxsize=16)
+def _retrial_for(cfg: Config, n: int, angle: float, mx=None):
+    mx = _model_for(cfg) if mx is None else mx
 
     @jax.jit
-    def run(genome, key):
+    def run(genome, phys, key):
         pert = rollout.sample_perturbation(key, n, angle, angle, 0.0)
         return rollout.simulate(cfg, mx, phys, jnp.broadcast_to(genome, (n, genome.shape[0])), pert)
 
@@ -245,5 +373,5 @@ def retrial(cfg: Config, genome, n: int | None = None, angle: float | None = Non
     angle = cfg.retrial_angle if angle is None else angle
     key = jax.random.PRNGKey(cfg.seed + 7919) if key is None else key
     run = _cached_retrial(cfg, n, float(angle), mx)
-    out = jax.device_get(run(jnp.asarray(genome, jnp.float32), key))
+    out = jax.device_get(run(jnp.asarray(genome, jnp.float32), body.physics_from_config(cfg), key))
     return summarize_distances(np.asarray(out.distance), np.asarray(out.unstable), angle)

@@ -43,10 +43,14 @@ def init_population(cfg, key) -> jax.Array:
 
 
 def selection_probabilities(fitness: jax.Array) -> jax.Array:
-    """Fitness-proportional probabilities; uniform when every fitness is zero (never NaN)."""
-    f = jnp.where(jnp.isfinite(fitness), jnp.maximum(fitness, 0.0), 0.0)
+    """Fitness-proportional probabilities, never NaN. A negative or non-finite fitness marks an
+    invalid genome (e.g. one whose trial blew up): it is never chosen. When every valid fitness
+    is zero the valid genomes are equally likely (all genomes, if none is valid)."""
+    valid = jnp.isfinite(fitness) & (fitness >= 0)
+    f = jnp.where(valid, fitness, 0.0)
     total = f.sum()
-    return jnp.where(total > 0, f / jnp.where(total > 0, total, 1.0), 1.0 / f.shape[0])
+    uniform = jnp.where(valid.any(), valid / jnp.maximum(valid.sum(), 1), 1.0 / f.shape[0])
+    return jnp.where(total > 0, f / jnp.where(total > 0, total, 1.0), uniform)
 
 
 def select_parents(key, fitness: jax.Array, n: int) -> jax.Array:

@@ -1,0 +1,307 @@
+"""Checkpoints of a run with orbax-checkpoint: a state pytree, the history so far (a dict of
+arrays) and the config that made them, saved as one atomic step and restored bit for bit.
+
+Layout: `<run_dir>/checkpoints/<step>/{state,history,meta}`. Orbax writes a step into a temporary
+directory and renames it into place, so a process killed during a save leaves the previous steps
+intact; the unfinished temporary directory is removed when the directory is next opened. The last
+`keep` steps are kept. `meta` (JSON) holds the config, the layout of the state and a SHA-256 of
+every array, so that a truncated or corrupt step is recognised and skipped on restore instead of
+continuing a run from wrong numbers.
+
+The module knows nothing about the GA: `evolution.evolve` stores a `GAState`, a sweep may store a
+state with a leading run axis and a config list. Config comparison (`config_diff`) is by JSON
+value, recursively, so it names the differing field (`population`, `runs[3].seed`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import signal
+import sys
+import threading
+import json
+import os
+import shutil
+import time
+from pathlib import Path
+from typing import Any, Iterable
+
+import jax
+import numpy as np
+
+FORMAT = 1
+SUBDIR = "checkpoints"
+QUARANTINE = "checkpoints-unreadable"
+ITEMS = ("state", "history", "meta")
+
+
+class CheckpointError(ValueError):
+    """No usable checkpoint, or one that does not belong to the run being resumed."""
+
+
+@dataclasses.dataclass
+class Restored:
+    step: int                         # the step (generation) the checkpoint was saved at
+    state: Any                        # the state pytree, in the structure of the template
+    history: dict[str, np.ndarray]    # the history saved with it
+    config: Any                       # the config (JSON value) saved with it
+    extra: dict[str, Any]             # caller's metadata saved with it
+    skipped: list[str]                # why newer steps could not be used (empty: newest used)
+
+
+def checkpoint_root(run_dir: str | os.PathLike) -> Path:
+    return Path(run_dir) / SUBDIR
+
+
+def has_checkpoints(run_dir: str | os.PathLike) -> bool:
+    root = checkpoint_root(run_dir)
+    return root.is_dir() and any(p.name.isdigit() for p in root.iterdir())
+
+
+def read_config(run_dir: str | os.PathLike) -> Any:
+    """The config saved with the newest step whose metadata can be read (no arrays are read)."""
+    root = checkpoint_root(run_dir)
+    for step in reversed(_steps_on_disk(root)):
+        try:
+            return _read_meta(root / str(step))["config"]
+        except (OSError, ValueError, KeyError):
+            continue
+    raise CheckpointError(f"{run_dir} holds no readable checkpoint ({root} has no finished step)")
+
+
+class Checkpoints:
+    """The checkpoints of one run directory. Use as a context manager (or call `close`)."""
+
+    def __init__(self, run_dir: str | os.PathLike, keep: int = 3):
+        import orbax.checkpoint as ocp
+
+        if keep < 1:
+            raise ValueError(f"keep={keep}: keep at least one checkpoint")
+        self.run_dir = Path(run_dir)
+        self.root = checkpoint_root(run_dir)
+        if self.run_dir.exists() and not self.run_dir.is_dir():
+            raise CheckpointError(f"run directory {self.run_dir} exists and is not a directory")
+        self.root.mkdir(parents=True, exist_ok=True)
+        self._ocp = ocp
+        options = ocp.CheckpointManagerOptions(
+            max_to_keep=keep, create=True, cleanup_tmp_directories=True,
+            enable_async_checkpointing=False)
+        self._manager = ocp.CheckpointManager(self.root, options=options, item_names=ITEMS)
+
+    def __enter__(self) -> "Checkpoints":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def close(self) -> None:
+        self._manager.close()
+
+    def steps(self) -> list[int]:
+        """Finished steps on disk, oldest first."""
+        return _steps_on_disk(self.root)
+
+    def save(self, step: int, state: Any, history: dict[str, Any], config: Any,
+             extra: dict[str, Any] | None = None) -> Path:
+        """Save one step atomically; returns its directory. `state` and `history` are moved to
+        the host first; `config` must be JSON-serialisable (tuples become lists)."""
+        ocp = self._ocp
+        state = jax.device_get(state)
+        history = {k: np.asarray(v) for k, v in history.items()}
+        meta = {"format": FORMAT, "step": int(step), "config": _jsonable(config),
+                "extra": _jsonable(extra or {}), "layout": _layout(state),
+                "state_sha256": digest(state), "history_sha256": digest(history),
+                "saved_at": time.strftime("%Y-%m-%d %H:%M:%S")}
+        items = {"state": ocp.args.StandardSave(state), "meta": ocp.args.JsonSave(meta)}
+        # orbax cannot save an empty tree; an empty history is restored as {}
+        if history:
+            items["history"] = ocp.args.StandardSave(history)
+        self._manager.save(int(step), args=ocp.args.Composite(**items), force=True)
+        self._manager.wait_until_finished()
+        return self.root / str(int(step))
+
+    def restore(self, template: Any, config: Any = None, ignore: Iterable[str] = ()) -> Restored:
+        """The newest step that reads back intact, restored into `template`'s structure (a pytree
+        of arrays or `jax.ShapeDtypeStruct`s).
+
+        With `config`, a checkpoint saved with another config (fields in `ignore` aside) raises
+        CheckpointError naming the differences. A newer step that cannot be read, or whose arrays
+        do not match their recorded checksums, is moved to `<run_dir>/checkpoints-unreadable/`
+        (so the run can write that step again) and reported in `Restored.skipped`.
+        """
+        steps = self.steps()
+        if not steps:
+            raise CheckpointError(f"{self.run_dir} holds no checkpoint to resume from "
+                                  f"({self.root} has no finished step)")
+        skipped = []
+        for step in reversed(steps):
+            path = self.root / str(step)
+            try:
+                meta = _read_meta(path)
+            except (OSError, ValueError, KeyError) as e:
+                skipped.append(self._quarantine(step, f"metadata unreadable ({_short(e)})"))
+                continue
+            if config is not None:
+                diff = config_diff(meta["config"], _jsonable(config), ignore=ignore)
+                if diff:
+                    raise CheckpointError(
+                        f"checkpoint {path} was saved by a different config: {'; '.join(diff)}; "
+                        f"resume with the run's own config or use another run directory")
+            problem = _layout_diff(meta["layout"], _layout(template))
+            if problem:
+                raise CheckpointError(f"checkpoint {path} holds a state of another layout: "
+                                      f"{problem}")
+            try:
+                state, history = self._read_arrays(step, template, meta)
+            except Exception as e:  # orbax/tensorstore raise many kinds on a damaged file
+                skipped.append(self._quarantine(step, _short(e)))
+                continue
+            return Restored(step=step, state=state, history=history, config=meta["config"],
+                            extra=meta.get("extra", {}), skipped=skipped)
+        raise CheckpointError(f"no checkpoint in {self.root} could be read: {'; '.join(skipped)}")
+
+    def _read_arrays(self, step: int, template: Any, meta: dict) -> tuple[Any, dict]:
+        ocp = self._ocp
+        abstract = jax.tree.map(ocp.utils.to_shape_dtype_struct, template)
+        items = {"state": ocp.args.StandardRestore(abstract)}
+        if (self.root / str(step) / "history").exists():
+            items["history"] = ocp.args.StandardRestore()
+        r = self._manager.restore(step, args=ocp.args.Composite(**items))
+        state = jax.device_get(r["state"])
+        history = ({k: np.asarray(v) for k, v in r["history"].items()}
+                   if "history" in items else {})
+        if digest(state) != meta["state_sha256"]:
+            raise CheckpointError("state arrays do not match their checksum")
+        if digest(history) != meta["history_sha256"]:
+            raise CheckpointError("history arrays do not match their checksum")
+        return state, history
+
+    def _quarantine(self, step: int, why: str) -> str:
+        src = self.root / str(step)
+        dst = self.run_dir / QUARANTINE / f"{step}-{time.strftime('%Y%m%d-%H%M%S')}"
+        dst.parent.mkdir(parents=True, exist_ok=True)
+        shutil.move(str(src), str(dst))
+        self._manager.reload()
+        return f"checkpoint {src} is unreadable ({why}); moved to {dst}"
+
+
+def config_diff(saved: Any, given: Any, ignore: Iterable[str] = (), path: str = "") -> list[str]:
+    """Human-readable differences of two JSON values: ['population: checkpoint 6, given 8']."""
+    ignore = set(ignore)
+    if isinstance(saved, dict) and isinstance(given, dict):
+        out = []
+        for k in sorted(set(saved) | set(given), key=str):
+            if k in ignore:
+                continue
+            name = f"{path}.{k}" if path else str(k)
+            if k not in saved or k not in given:
+                which = "checkpoint" if k not in saved else "given config"
+                out.append(f"{name}: absent from the {which}")
+            else:
+                out += config_diff(saved[k], given[k], ignore, name)
+        return out
+    if isinstance(saved, list) and isinstance(given, list) and len(saved) == len(given):
+        out = []
+        for i, (a, b) in enumerate(zip(saved, given)):
+            out += config_diff(a, b, ignore, f"{path}[{i}]")
+        return out
+    return [] if saved == given else [f"{path or 'config'}: checkpoint {saved!r}, given {given!r}"]
+
+
+def _steps_on_disk(root: Path) -> list[int]:
+    if not root.is_dir():
+        return []
+    return sorted(int(p.name) for p in root.iterdir()
+                  if p.is_dir() and p.name.isdigit() and (p / "meta").is_dir())
+
+
+def _read_meta(path: Path) -> dict:
+    meta = json.loads((path / "meta" / "metadata").read_text())
+    if meta.get("format") != FORMAT:
+        raise ValueError(f"checkpoint format {meta.get('format')!r}, expected {FORMAT}")
+    for k in ("step", "config", "layout", "state_sha256", "history_sha256"):
+        meta[k]  # noqa: B018 - KeyError if absent
+    return meta
+
+
+def _jsonable(x: Any) -> Any:
+    return json.loads(json.dumps(x))
+
+
+def _leaves(tree: Any) -> list[tuple[str, Any]]:
+    flat, _ = jax.tree_util.tree_flatten_with_path(tree)
+    return [(jax.tree_util.keystr(p), x) for p, x in flat]
+
+
+def _layout(tree: Any) -> dict[str, list]:
+    """{key path: [shape, dtype]} of a pytree of arrays or ShapeDtypeStructs."""
+    return {k: [list(getattr(x, "shape", np.shape(x))),
+                str(np.dtype(getattr(x, "dtype", np.asarray(x).dtype)))] for k, x in _leaves(tree)}
+
+
+def _layout_diff(saved: dict, expected: dict) -> str:
+    if set(saved) != set(expected):
+        return (f"fields {sorted(set(saved) ^ set(expected))} are in one of checkpoint and "
+                f"run but not the other")
+    bad = [f"{k} {tuple(saved[k][0])} {saved[k][1]} (expected {tuple(expected[k][0])} "
+           f"{expected[k][1]})" for k in sorted(saved) if saved[k] != expected[k]]
+    return ", ".join(bad)
+
+
+def digest(tree: Any) -> str:
+    """SHA-256 over the key paths, dtypes, shapes and bytes of a pytree's array leaves."""
+    h = hashlib.sha256()
+    for k, x in sorted(_leaves(tree)):
+        a = np.ascontiguousarray(np.asarray(x))
+        h.update(f"{k}|{a.dtype.str}|{a.shape}|".encode())
+        h.update(a.tobytes())
+    return h.hexdigest()
+
+
+def _short(e: BaseException) -> str:
+    text = " ".join(str(e).split()) or type(e).__name__
+    return text if len(text) <= 200 else text[:197] + "..."
+
+
+class Interrupted(KeyboardInterrupt):
+    """A run stopped by SIGINT/SIGTERM at a chunk boundary, after saving a checkpoint."""
+
+    def __init__(self, step: int, run_dir: Path, signal_name: str = "SIGINT"):
+        super().__init__(f"{signal_name}: stopped after generation {step}; checkpoint saved in "
+                         f"{run_dir}")
+        self.step, self.run_dir, self.signal_name = step, Path(run_dir), signal_name
+
+
+class StopOnSignal:
+    """Context manager: while active (and `enabled`, in the main thread), the first SIGINT or
+    SIGTERM only sets `requested`, so the loop can finish its chunk and checkpoint; a second
+    SIGINT raises KeyboardInterrupt at once. The previous handlers come back on exit."""
+
+    SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+    def __init__(self, enabled: bool = True):
+        self.enabled = enabled and threading.current_thread() is threading.main_thread()
+        self.requested = False
+        self.signal_name = ""
+        self._old: dict = {}
+
+    def _handle(self, signum, frame) -> None:
+        if self.requested and signum == signal.SIGINT:
+            raise KeyboardInterrupt
+        self.requested = True
+        self.signal_name = signal.Signals(signum).name
+        print(f"mjx-quad: {self.signal_name} received: stopping at the end of this chunk of "
+              "generations to save a checkpoint (Ctrl-C again to stop at once)",
+              file=sys.stderr, flush=True)
+
+    def __enter__(self) -> "StopOnSignal":
+        if self.enabled:
+            for s in self.SIGNALS:
+                self._old[s] = signal.signal(s, self._handle)
+        return self
+
+    def __exit__(self, *exc) -> None:
+        for s, h in self._old.items():
+            signal.signal(s, h)
+        self._old.clear()
