@@ -14,6 +14,12 @@ if _os.environ.get("MJX_QUAD_DETERMINISTIC", "1") != "0":
     if "xla_gpu_deterministic_ops" not in _flags:
         _os.environ["XLA_FLAGS"] = (_flags + " --xla_gpu_deterministic_ops=true").strip()
 
+# Off-screen rendering (mjx_quad.render) needs an OpenGL backend chosen before MuJoCo is
+# imported; without a display, default to EGL (set MUJOCO_GL=osmesa for software OSMesa).
+if (_os.name == "posix" and _os.uname().sysname == "Linux" and "MUJOCO_GL" not in _os.environ
+        and not _os.environ.get("DISPLAY")):
+    _os.environ["MUJOCO_GL"] = "egl"
+
 from mjx_quad.config import Config, ConfigError, preset  # noqa: E402
 from mjx_quad.evolution import evaluate, evolve, retrial  # noqa: E402
 from mjx_quad.result import Result, ResultError  # noqa: E402

@@ -1,0 +1,160 @@
+"""Gait classes from the foot-contact phases of the four legs (paper: "Evolution of Walking",
+"Varying Floor Pitch", "Varying Muscle Strength": amble, pace, bound and gallop gaits).
+
+Method (after Hildebrand's gait diagrams): in the steady part of a trial (the first `skip` of it
+is dropped) each foot's touchdowns give its stride period and, against the front-left foot's
+strides, its phase (0..1, when in the front-left stride it touches down). Then, with a tolerance
+of `tol` (1/8 of a stride):
+
+  both left/right pairs half a stride apart (symmetrical gaits), by the phase of RL to FL:
+    ~0      pace    (left legs together, right legs together)
+    ~1/2    trot    (diagonal legs together)
+    between four-beat: walk if the feet are on the ground more than half the time (duty >= 0.5),
+            amble (a running walk) otherwise
+  both pairs in phase (within tol / 2, as a gallop's lead foot lags by 0.1 - 0.25 of a stride):
+    pronk if front and rear pairs are together too, else bound
+  neither pair half a stride apart, at least one split: gallop (transverse, rotary, half-bound)
+  anything else, legs at different rhythms, a leg that does not step, or phases that wander
+  (circular concentration < `min_regularity`): irregular
+  no leg steps: stand if the feet are down most of the time, none otherwise (fallen, airborne)
+
+Legs are in body.LEGS order: FL, FR, RL, RR.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+GAITS = ("walk", "amble", "trot", "pace", "bound", "pronk", "gallop", "irregular", "stand",
+         "none")
+FL, FR, RL, RR = range(4)
+
+# canonical touchdown phases (FL, FR, RL, RR), fractions of a stride
+PATTERNS = {
+    "walk": (0.0, 0.5, 0.75, 0.25),      # lateral sequence: RL, FL, RR, FR a quarter apart
+    "trot": (0.0, 0.5, 0.5, 0.0),
+    "pace": (0.0, 0.5, 0.0, 0.5),
+    "bound": (0.0, 0.0, 0.5, 0.5),
+    "pronk": (0.0, 0.0, 0.0, 0.0),
+    "gallop": (0.0, 0.15, 0.6, 0.75),    # transverse gallop
+}
+
+
+@dataclasses.dataclass(frozen=True)
+class Gait:
+    name: str                 # one of GAITS
+    period: float             # stride period (s); nan when nothing steps
+    duty: np.ndarray          # (4,) fraction of the time each foot is on the ground
+    phase: np.ndarray         # (4,) touchdown phase relative to FL (FL = 0); nan if not stepping
+    regularity: float         # min over legs of the phases' circular concentration (1 = exact)
+    stepping: tuple[bool, ...]  # (4,) whether each leg takes at least two strides
+
+    def describe(self) -> str:
+        if not np.isfinite(self.period):
+            return f"{self.name} (no stepping; duty {np.round(self.duty, 2).tolist()})"
+        ph = ", ".join(f"{p:.2f}" for p in self.phase)
+        return (f"{self.name}: stride {self.period:.2f} s, phases FL/FR/RL/RR {ph}, "
+                f"duty {self.duty.mean():.2f}, regularity {self.regularity:.2f}")
+
+
+def synthetic_contacts(phases, duty: float | tuple = 0.6, period: float = 0.6,
+                       seconds: float = 10.0, dt: float = 0.005) -> np.ndarray:
+    """(T, 4) bool contacts of an ideal gait: leg j touches down at (k + phases[j]) * period and
+    stays down for duty * period."""
+    t = np.arange(int(round(seconds / dt))) * dt
+    duty = np.broadcast_to(np.asarray(duty, float), (4,))
+    frac = np.mod(t[:, None] / period - np.asarray(phases, float)[None], 1.0)
+    return frac < duty[None]
+
+
+def _runs(x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Run-length encoding of a 1-D bool array: starts, lengths, values."""
+    change = np.flatnonzero(np.diff(x.astype(np.int8))) + 1
+    starts = np.r_[0, change]
+    lengths = np.diff(np.r_[starts, len(x)])
+    return starts, lengths, x[starts]
+
+
+def debounce(contacts: np.ndarray, min_steps: int) -> np.ndarray:
+    """Remove contact blips and gaps shorter than `min_steps` records (a foot bouncing)."""
+    c = np.array(contacts, bool)
+    if min_steps <= 1:
+        return c
+    for j in range(c.shape[1]):
+        for value in (False, True):          # first fill short gaps, then drop short touches
+            starts, lengths, vals = _runs(c[:, j])
+            for s, n, v in zip(starts, lengths, vals):
+                inner = 0 < s and s + n < len(c)
+                if v == value and n < min_steps and inner:
+                    c[s:s + n, j] = not value
+    return c
+
+
+def _circ_dist(a: float, b: float) -> float:
+    d = abs(a - b) % 1.0
+    return min(d, 1.0 - d)
+
+
+def _relative_phase(td: np.ndarray, ref: np.ndarray) -> np.ndarray:
+    """Phase of each touchdown in `td` within the stride of `ref` touchdowns containing it."""
+    i = np.searchsorted(ref, td, side="right") - 1
+    ok = (i >= 0) & (i + 1 < len(ref))
+    i, t = i[ok], td[ok]
+    return (t - ref[i]) / (ref[i + 1] - ref[i])
+
+
+def classify(contacts: np.ndarray, dt: float, skip: float = 0.25, tol: float = 0.125,
+             min_regularity: float = 0.8, min_contact_s: float = 0.02) -> Gait:
+    """The gait of (T, 4) bool foot contacts sampled every `dt` seconds (see module doc)."""
+    c = np.asarray(contacts, bool)
+    if c.ndim != 2 or c.shape[1] != 4:
+        raise ValueError(f"contacts must have shape (T, 4); got {c.shape}")
+    c = debounce(c[int(skip * len(c)):], int(round(min_contact_s / dt)))
+    duty = c.mean(axis=0) if len(c) else np.zeros(4)
+    td = [np.flatnonzero(~c[:-1, j] & c[1:, j]) + 1 for j in range(4)]
+    stepping = tuple(len(t) >= 3 for t in td)
+    nan4 = np.full(4, np.nan)
+
+    def gait(name, period=np.nan, phase=nan4, regularity=np.nan):
+        return Gait(name=name, period=float(period), duty=duty, phase=phase,
+                    regularity=float(regularity), stepping=stepping)
+
+    if not any(stepping):
+        return gait("stand" if duty.mean() >= 0.5 else "none")
+    intervals = [np.diff(t) * dt for t in td if len(t) >= 3]
+    leg_period = np.array([np.median(iv) for iv in intervals])
+    period = float(np.median(leg_period))
+    if not all(stepping):
+        return gait("irregular", period)
+    spread = np.concatenate(intervals)
+    if leg_period.max() / leg_period.min() > 1.25 or spread.std() / spread.mean() > 0.25:
+        return gait("irregular", period)
+    phase, conc = np.zeros(4), np.ones(4)
+    for j in (FR, RL, RR):
+        p = _relative_phase(td[j], td[FL])
+        if len(p) == 0:
+            return gait("irregular", period)
+        z = np.exp(2j * np.pi * p).mean()
+        phase[j], conc[j] = np.mod(np.angle(z) / (2 * np.pi), 1.0), abs(z)
+    regularity = conc.min()
+    if regularity < min_regularity:
+        return gait("irregular", period, phase, regularity)
+    front = _circ_dist(phase[FR], phase[FL])
+    rear = _circ_dist(phase[RR], phase[RL])
+    if abs(front - 0.5) < tol and abs(rear - 0.5) < tol:
+        lag = phase[RL]
+        if _circ_dist(lag, 0.0) < tol:
+            name = "pace"
+        elif _circ_dist(lag, 0.5) < tol:
+            name = "trot"
+        else:
+            name = "walk" if duty.mean() >= 0.5 else "amble"
+    elif front < tol / 2 and rear < tol / 2:
+        name = "pronk" if _circ_dist(phase[RL], 0.0) < tol else "bound"
+    elif abs(front - 0.5) >= tol and abs(rear - 0.5) >= tol:
+        name = "gallop"
+    else:
+        name = "irregular"
+    return gait(name, period, phase, regularity)

@@ -1,0 +1,89 @@
+"""Videos of a genome walking (paper: Figures 3 and 7, an amble and a bound), rendered off-screen
+with `mujoco.Renderer` from the MJCF's `track` camera, which follows the torso's centre of mass.
+
+Off-screen OpenGL without a display: set `MUJOCO_GL=egl` (GPU machines, or Mesa's EGL) or
+`MUJOCO_GL=osmesa` (software; Debian/Ubuntu package `libosmesa6`) before MuJoCo is imported.
+Importing `mjx_quad` on Linux with neither `MUJOCO_GL` nor `DISPLAY` set picks `egl`.
+
+A pitched floor is simulated by tilting gravity (`body.gravity`), so the floor in the picture is
+level and the robot leans into the slope: the video is in the floor's frame.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import mujoco
+import numpy as np
+
+from mjx_quad import body
+from mjx_quad.config import TIMESTEP
+
+CAMERA = "track"
+
+
+class RenderError(ValueError):
+    """Off-screen rendering is not available, or the output cannot be written."""
+
+
+def _renderer(m: mujoco.MjModel, width: int, height: int) -> mujoco.Renderer:
+    try:
+        return mujoco.Renderer(m, height=height, width=width)
+    except Exception as e:  # GL context creation fails with several exception types
+        gl = os.environ.get("MUJOCO_GL", "(unset)")
+        raise RenderError(f"cannot create an off-screen OpenGL context (MUJOCO_GL={gl}): "
+                          f"{str(e).splitlines()[0] if str(e) else type(e).__name__}; set "
+                          f"MUJOCO_GL=egl or MUJOCO_GL=osmesa (apt-get install libosmesa6) "
+                          f"before starting Python") from None
+
+
+def frames(qpos: np.ndarray, every: int = 8, width: int = 320, height: int = 240,
+           physics: body.Physics | None = None) -> np.ndarray:
+    """(F, height, width, 3) uint8 images of recorded (T, 15) poses, one per `every` steps."""
+    m = body.load_mj_model()
+    if physics is not None:
+        m = body.apply_physics_native(m, physics)
+    d = mujoco.MjData(m)
+    r = _renderer(m, width, height)
+    out = []
+    try:
+        for q in qpos[::every]:
+            d.qpos[:] = q
+            mujoco.mj_forward(m, d)
+            r.update_scene(d, camera=CAMERA)
+            out.append(r.render().copy())
+    finally:
+        r.close()
+    return np.stack(out)
+
+
+def write(images: np.ndarray, path: str | os.PathLike, fps: float) -> Path:
+    """Write frames as MP4 (imageio-ffmpeg) or GIF (pillow), chosen by the file's suffix."""
+    import imageio.v3 as iio
+    path = Path(path)
+    suffix = path.suffix.lower()
+    if suffix not in (".mp4", ".gif"):
+        raise RenderError(f"video path {path} must end in .mp4 or .gif")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    try:
+        if suffix == ".gif":
+            iio.imwrite(path, images, extension=".gif", duration=1000.0 / fps, loop=0)
+        else:
+            iio.imwrite(path, images, extension=".mp4", fps=fps, codec="libx264",
+                        macro_block_size=8)
+    except (OSError, ValueError, RuntimeError) as e:
+        raise RenderError(f"cannot write {path}: {e}") from None
+    return path
+
+
+def render(cfg, genome, path: str | os.PathLike, engine: str = "native", fps: float = 25.0,
+           width: int = 320, height: int = 240, seconds: float | None = None,
+           perturb=None) -> Path:
+    """Replay `genome` for one trial of `cfg` (see `replay.replay`) and write it as a video."""
+    from mjx_quad import replay as replay_lib
+    every = max(1, int(round(1.0 / (fps * TIMESTEP))))
+    traj = replay_lib.replay(cfg, genome, engine=engine, perturb=perturb)
+    qpos = traj.qpos if seconds is None else traj.qpos[: int(round(seconds / TIMESTEP))]
+    images = frames(qpos, every, width, height, body.physics_from_config(cfg))
+    return write(images, path, 1.0 / (every * TIMESTEP))

@@ -1,0 +1,337 @@
+"""Replay one genome for one trial and record what happened, on the native C engine or on MJX
+(paper: "Evolution of Walking": the amble gait, the lag of Figure 4).
+
+All engines use the same MJCF (`body.load_mj_model`, solver settings from `body.configure`), the
+same physical parameters (`body.apply_physics_native` / `body.apply_physics`) and the same policy
+code (`policy.oscillator`, `sense`, `network_inputs`, `act`, jitted, in float32):
+  native         the C engine, `mujoco.mj_step` (float64)
+  mjx            `mjx.step` inside a `lax.scan`, as `rollout` runs it (float32)
+  native_as_mjx  the C engine (`mj_forward`: collisions, contact solver) with MJX's implicitfast
+                 velocity update. MJX keeps a velocity servo's kv in the implicit solve even when
+                 its force is clamped by forcerange; C drops clamped actuators from it (their
+                 force does not depend on velocity). This body's servos (kv 10, +-1 N m) are
+                 clamped almost always, so on MJX a saturated joint is damped about 5x harder
+                 per step than on C: the two engines are different physics for these walkers.
+                 With no contacts this engine matches MJX to float32 precision.
+
+Time convention: record i holds the state at t = i * TIMESTEP (before step i), the oscillator,
+network inputs and outputs computed from it, and the foot contacts of that state. A foot touches
+the floor when its sphere's contact distance to the floor plane (z = 0) is <= 0, which is the
+distance MuJoCo's sphere-plane collision computes.
+
+Single trajectories are chaotic (README "Determinism"), so compare engines with
+`distances` over perturbed re-trials, never one trajectory against another.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+from mujoco import mjx
+
+from mjx_quad import body, policy, rollout
+from mjx_quad.config import TIMESTEP
+
+ENGINES = ("native", "native_as_mjx", "mjx")
+
+
+@dataclasses.dataclass(frozen=True)
+class Trajectory:
+    """One recorded trial (T = cfg.steps records)."""
+
+    engine: str
+    time: np.ndarray        # (T,) s
+    qpos: np.ndarray        # (T, 15) torso position (3), torso quaternion (4), 8 joint angles
+    qvel: np.ndarray        # (T, 14) torso linear (3) and angular (3) velocity, 8 joint velocities
+    osc: np.ndarray         # (T, 4) oscillator signal of each leg (FL, FR, RL, RR)
+    inputs: np.ndarray      # (T, 4, n_in) per-leg network inputs, or (T, 1, n_in) one network
+    outputs: np.ndarray     # (T, 4, 2) raw outputs (hip, knee) per leg, or (T, n_out)
+    contacts: np.ndarray    # (T, 4) bool: foot touches the floor
+    shin_contacts: np.ndarray  # (T, 4) bool: shin touches the floor (a leg walking on its knee)
+    final_qpos: np.ndarray  # (15,) after the last step
+    final_qvel: np.ndarray  # (14,)
+
+    @property
+    def torso_pos(self) -> np.ndarray:
+        return self.qpos[:, :3]
+
+    @property
+    def torso_quat(self) -> np.ndarray:
+        return self.qpos[:, 3:7]
+
+    @property
+    def joint_pos(self) -> np.ndarray:
+        return self.qpos[:, 7:15]
+
+    @property
+    def joint_vel(self) -> np.ndarray:
+        return self.qvel[:, 6:14]
+
+    @property
+    def unstable(self) -> bool:
+        return bool(_unstable(self.final_qpos, self.final_qvel))
+
+    @property
+    def distance(self) -> float:
+        """Forward x displacement (m), 0 if unstable (as in `rollout`)."""
+        return 0.0 if self.unstable else float(self.final_qpos[0] - self.qpos[0, 0])
+
+    @property
+    def duration(self) -> float:
+        return len(self.time) * TIMESTEP
+
+    @property
+    def speed(self) -> float:
+        return self.distance / self.duration
+
+
+def _unstable(q: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """rollout's instability test on (..., 15) / (..., 14) final states."""
+    finite = np.all(np.isfinite(q), -1) & np.all(np.isfinite(v), -1)
+    with np.errstate(invalid="ignore"):
+        ok = (np.abs(q[..., 0]) < 50) & (np.abs(q[..., 1]) < 50) & (q[..., 2] > -1) & (q[..., 2] < 5)
+    return ~(finite & ok)
+
+
+def single_perturbation(qpos=None, qvel=None, friction_scale: float = 1.0) -> rollout.Perturbation:
+    """A one-trial start perturbation: (8,) joint-angle and (8,) joint-velocity offsets."""
+    z = np.zeros(8, np.float32)
+    return rollout.Perturbation(qpos=np.asarray(z if qpos is None else qpos, np.float32),
+                                qvel=np.asarray(z if qvel is None else qvel, np.float32),
+                                friction_scale=np.float32(friction_scale))
+
+
+def _batched(pert: rollout.Perturbation | None, k: int) -> rollout.Perturbation:
+    if pert is None:
+        return jax.device_get(rollout.no_perturbation(k))
+    return rollout.Perturbation(qpos=np.asarray(pert.qpos, np.float32).reshape(k, 8),
+                                qvel=np.asarray(pert.qvel, np.float32).reshape(k, 8),
+                                friction_scale=np.asarray(pert.friction_scale, np.float32).reshape(k))
+
+
+def replay(cfg, genome, engine: str = "native", perturb: rollout.Perturbation | None = None,
+           physics: body.Physics | None = None) -> Trajectory:
+    """Run `genome` for one trial of `cfg` on `engine` (one of ENGINES) and record it.
+
+    `perturb` (see `single_perturbation`) offsets the start joint angles and velocities and
+    scales the floor friction; `physics` overrides the config's friction, pitch and strength.
+    """
+    _check_engine(engine)
+    genome = _check_genome(cfg, genome)[None]
+    phys = body.physics_from_config(cfg) if physics is None else physics
+    pert = _batched(perturb, 1)
+    if engine != "mjx":
+        rec = _native(cfg, genome, pert, phys, record=True, as_mjx=engine == "native_as_mjx")
+    else:
+        rec = jax.device_get(_mjx_fn(cfg, True)(phys, jnp.asarray(genome), pert))
+    rec = {k: np.asarray(v)[0] for k, v in rec.items()}
+    return Trajectory(engine=engine, time=np.arange(cfg.steps) * TIMESTEP,
+                      contacts=rec.pop("contacts").astype(bool),
+                      shin_contacts=rec.pop("shin_contacts").astype(bool), **rec)
+
+
+def distances(cfg, genome, pert: rollout.Perturbation, engine: str = "native",
+              physics: body.Physics | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Distance (K,) and unstable flag (K,) of `genome` on K trials perturbed by `pert`
+    (fields with a leading (K,) axis, as from `rollout.sample_perturbation`)."""
+    _check_engine(engine)
+    genome = _check_genome(cfg, genome)
+    phys = body.physics_from_config(cfg) if physics is None else physics
+    k = np.asarray(pert.friction_scale).reshape(-1).shape[0]
+    pert = _batched(pert, k)
+    genomes = np.broadcast_to(genome, (k, genome.shape[0]))
+    if engine != "mjx":
+        rec = _native(cfg, genomes, pert, phys, record=False, as_mjx=engine == "native_as_mjx")
+    else:
+        rec = _mjx_final(cfg, np.ascontiguousarray(genomes), pert, phys)
+    q, v = rec["final_qpos"], rec["final_qvel"]
+    bad = _unstable(q, v)
+    x0 = np.float32(body.start_pose(cfg.task)[0][0])
+    return np.where(bad, 0.0, q[:, 0] - x0), bad
+
+
+def _check_engine(engine: str) -> None:
+    if engine not in ENGINES:
+        raise ValueError(f"engine={engine!r} is invalid: one of {ENGINES}")
+
+
+def _check_genome(cfg, genome) -> np.ndarray:
+    g = np.asarray(genome, np.float32)
+    if g.shape != (cfg.genome_size,):
+        raise ValueError(f"genome must have shape ({cfg.genome_size},) for this config; got {g.shape}")
+    return g
+
+
+# ---- policy, shared by both engines -----------------------------------------------------------
+def _policy_record(cfg, genome, i, qpos, qvel, grav, friction, strength):
+    """rollout's policy step (`policy.control`), also returning what it computed on the way."""
+    c = policy.decode(cfg, genome)
+    osc = policy.oscillator(i * TIMESTEP, c)
+    s = policy.sense(cfg, qpos, qvel, grav, osc, friction, strength)
+    x = policy.network_inputs(cfg, s)
+    u, out = policy.act(cfg, c, x)
+    return u, osc, x, out
+
+
+@functools.lru_cache(maxsize=16)
+def _native_policy_fn(cfg):
+    """Jitted policy for K robots at once: (K, G) genomes, step i, (K, 15), (K, 14) states."""
+    fn = functools.partial(_policy_record, cfg)
+    return jax.jit(jax.vmap(fn, in_axes=(0, None, 0, 0, None, None, None)))
+
+
+@dataclasses.dataclass(frozen=True)
+class _Legs:
+    """Geom ids and sizes of the feet (spheres) and shins (capsules along their local z)."""
+
+    feet: np.ndarray
+    foot_radius: np.ndarray
+    shins: np.ndarray
+    shin_radius: np.ndarray
+    shin_half: np.ndarray
+
+
+def _legs(m: mujoco.MjModel) -> _Legs:
+    gid = lambda n: mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, n)
+    feet = np.array([gid(f) for f in body.FEET])
+    shins = np.array([gid(f"{leg}_shin") for leg in body.LEGS])
+    return _Legs(feet=feet, foot_radius=m.geom_size[feet, 0], shins=shins,
+                 shin_radius=m.geom_size[shins, 0], shin_half=m.geom_size[shins, 1])
+
+
+def _touching(legs: _Legs, geom_xpos, geom_zz, xp=np):
+    """(4,) foot and (4,) shin contacts from geom positions and the z-z entries of their frames:
+    the sphere's / capsule's distance to the floor plane z = 0 is <= 0."""
+    foot = geom_xpos[legs.feet, 2] - legs.foot_radius <= 0.0
+    shin_low = geom_xpos[legs.shins, 2] - xp.abs(geom_zz[legs.shins]) * legs.shin_half
+    return foot, shin_low - legs.shin_radius <= 0.0
+
+
+def _implicit_diag(m: mujoco.MjModel) -> np.ndarray:
+    """(nv,) -dt * diag(qDeriv) as MJX computes it: servo kv on each driven dof (clamped or not)
+    plus joint damping. Velocity servos on hinges with gear 1 give a diagonal qDeriv."""
+    kv = np.zeros(m.nv)
+    dofs = m.jnt_dofadr[m.actuator_trnid[:, 0]]
+    np.add.at(kv, dofs, -m.actuator_biasprm[:, 2] * m.actuator_gear[:, 0] ** 2)
+    return m.opt.timestep * (kv + m.dof_damping)
+
+
+def _step_as_mjx(m: mujoco.MjModel, d: mujoco.MjData, implicit_diag: np.ndarray) -> None:
+    """One step: C forward dynamics, then `mjx._src.forward.implicit` and `_advance` in numpy."""
+    mujoco.mj_forward(m, d)
+    mass = np.zeros((m.nv, m.nv))
+    mujoco.mj_fullM(m, d, mass)
+    mass[np.diag_indices(m.nv)] += implicit_diag
+    qacc = np.linalg.solve(mass, d.qfrc_smooth + d.qfrc_constraint)
+    d.qacc_warmstart[:] = d.qacc
+    d.qvel[:] = d.qvel + m.opt.timestep * qacc
+    mujoco.mj_integratePos(m, d.qpos, d.qvel, m.opt.timestep)
+    d.time += m.opt.timestep
+
+
+def _native(cfg, genomes: np.ndarray, pert: rollout.Perturbation, phys: body.Physics,
+            record: bool, as_mjx: bool = False) -> dict[str, np.ndarray]:
+    """K native trials stepped in lockstep; the policy of all K is one jitted call a step."""
+    k = genomes.shape[0]
+    base = body.configure(body.load_mj_model(), cfg.solver_iterations, cfg.ls_iterations)
+    implicit_diag = _implicit_diag(base)
+    models = [body.apply_physics_native(base, phys, float(s)) for s in pert.friction_scale]
+    legs = _legs(base)
+    qpos0, qvel0 = body.start_pose(cfg.task)
+    # the start state as rollout builds it, in float32, then widened for the C engine
+    datas = []
+    for j, m in enumerate(models):
+        d = mujoco.MjData(m)
+        d.qpos[:] = np.asarray(qpos0, np.float32) + np.r_[np.zeros(7, np.float32), pert.qpos[j]]
+        d.qvel[:] = np.asarray(qvel0, np.float32) + np.r_[np.zeros(6, np.float32), pert.qvel[j]]
+        datas.append(d)
+    step = _native_policy_fn(cfg)
+    grav = body.gravity(jnp.float32(phys.pitch))
+    fric, strength = jnp.float32(phys.friction), jnp.float32(phys.strength)
+    g = jnp.asarray(genomes)
+    names = ("qpos", "qvel", "osc", "inputs", "outputs", "contacts", "shin_contacts")
+    rec = {n: [] for n in names} if record else None
+    for i in range(cfg.steps):
+        qpos = np.stack([d.qpos for d in datas])
+        qvel = np.stack([d.qvel for d in datas])
+        u, osc, x, out = jax.device_get(step(g, np.int32(i), qpos.astype(np.float32),
+                                             qvel.astype(np.float32), grav, fric, strength))
+        for j, (m, d) in enumerate(zip(models, datas)):
+            d.ctrl[:] = u[j]
+            if as_mjx:
+                _step_as_mjx(m, d, implicit_diag)
+            else:
+                mujoco.mj_step(m, d)
+        if record:
+            # geom_xpos after mj_step are the kinematics of the state before it
+            touch = [_touching(legs, d.geom_xpos, d.geom_xmat[:, 8]) for d in datas]
+            for n, v in (("qpos", qpos), ("qvel", qvel), ("osc", osc), ("inputs", x),
+                         ("outputs", out), ("contacts", np.stack([f for f, _ in touch])),
+                         ("shin_contacts", np.stack([h for _, h in touch]))):
+                rec[n].append(v)
+    final = {"final_qpos": np.stack([d.qpos.copy() for d in datas]),
+             "final_qvel": np.stack([d.qvel.copy() for d in datas])}
+    if not record:
+        return final
+    return {**{n: np.stack(v, axis=1) for n, v in rec.items()}, **final}
+
+
+# ---- MJX ---------------------------------------------------------------------------------------
+MJX_BATCH = 16   # MJX re-trials run in batches of this size (padded), so one compilation serves all
+
+
+def _mjx_trial(cfg, mx, phys, legs, record, genome, pert_qpos, pert_qvel, friction_scale):
+    """`rollout._trial` (one robot; vmapped) with the friction scale always applied, that also
+    returns the per-step record when `record`. Checked against rollout in tests/test_replay.py."""
+    m = body.apply_physics(mx, phys, friction_scale)
+    qpos0, qvel0 = body.start_pose(cfg.task)
+    qpos0 = jnp.asarray(qpos0, jnp.float32).at[7:15].add(pert_qpos)
+    qvel0 = jnp.asarray(qvel0, jnp.float32).at[6:14].add(pert_qvel)
+    d = mjx.make_data(m).replace(qpos=qpos0, qvel=qvel0)
+    grav = body.gravity(phys.pitch)
+
+    def step(d, i):
+        u, osc, x, out = _policy_record(cfg, genome, i, d.qpos, d.qvel, grav, phys.friction,
+                                        phys.strength)
+        d2 = mjx.step(m, d.replace(ctrl=u))
+        if not record:
+            return d2, None
+        # d2's kinematics are those of the state d
+        foot, shin = _touching(legs, d2.geom_xpos, d2.geom_xmat[:, 2, 2], jnp)
+        return d2, {"qpos": d.qpos, "qvel": d.qvel, "osc": osc, "inputs": x, "outputs": out,
+                    "contacts": foot, "shin_contacts": shin}
+
+    d, rec = jax.lax.scan(step, d, jnp.arange(cfg.steps))
+    return {**(rec or {}), "final_qpos": d.qpos, "final_qvel": d.qvel}
+
+
+@functools.lru_cache(maxsize=16)
+def _mjx_fn(cfg, record: bool):
+    from mjx_quad import evolution   # its compiled-model cache, shared with evolve()
+    mx = evolution._default_model(cfg)
+    legs = _legs(body.load_mj_model())
+    legs = _Legs(feet=legs.feet, shins=legs.shins,
+                 **{f: legs.__dict__[f].astype(np.float32)
+                    for f in ("foot_radius", "shin_radius", "shin_half")})
+
+    @jax.jit
+    def run(phys, genomes, pert):
+        trial = functools.partial(_mjx_trial, cfg, mx, phys, legs, record)
+        return jax.vmap(trial)(genomes, pert.qpos, pert.qvel, pert.friction_scale)
+
+    return run
+
+
+def _mjx_final(cfg, genomes: np.ndarray, pert: rollout.Perturbation, phys) -> dict[str, np.ndarray]:
+    """Final states of K MJX trials, run in padded batches of MJX_BATCH."""
+    k, run, outs = genomes.shape[0], _mjx_fn(cfg, False), []
+    for a in range(0, k, MJX_BATCH):
+        idx = np.minimum(np.arange(a, a + MJX_BATCH), k - 1)   # pad by repeating the last
+        p = jax.tree.map(lambda x: np.asarray(x)[idx], pert)
+        outs.append(jax.device_get(run(phys, jnp.asarray(genomes[idx]), p)))
+    return {f: np.concatenate([o[f] for o in outs])[:k] for f in ("final_qpos", "final_qvel")}
