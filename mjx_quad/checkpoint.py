@@ -54,6 +54,14 @@ def checkpoint_root(run_dir: str | os.PathLike) -> Path:
     return Path(run_dir) / SUBDIR
 
 
+def resolve_run_dir(path: str | os.PathLike) -> Path:
+    """The run directory of `path`: itself, or its parent when `path` is its `checkpoints/`."""
+    path = Path(path)
+    if path.name == SUBDIR and not (path / SUBDIR).is_dir() and path.parent != path:
+        return path.parent
+    return path
+
+
 def has_checkpoints(run_dir: str | os.PathLike) -> bool:
     root = checkpoint_root(run_dir)
     return root.is_dir() and any(p.name.isdigit() for p in root.iterdir())
@@ -79,7 +87,7 @@ class Checkpoints:
         if keep < 1:
             raise ValueError(f"keep={keep}: keep at least one checkpoint")
         self.run_dir = Path(run_dir)
-        self.root = checkpoint_root(run_dir)
+        self.root = checkpoint_root(run_dir).absolute()    # orbax needs an absolute path
         if self.run_dir.exists() and not self.run_dir.is_dir():
             raise CheckpointError(f"run directory {self.run_dir} exists and is not a directory")
         self.root.mkdir(parents=True, exist_ok=True)
@@ -109,8 +117,8 @@ class Checkpoints:
         ocp = self._ocp
         state = jax.device_get(state)
         history = {k: np.asarray(v) for k, v in history.items()}
-        meta = {"format": FORMAT, "step": int(step), "config": _jsonable(config),
-                "extra": _jsonable(extra or {}), "layout": _layout(state),
+        meta = {"format": FORMAT, "step": int(step), "config": jsonable(config),
+                "extra": jsonable(extra or {}), "layout": _layout(state),
                 "state_sha256": digest(state), "history_sha256": digest(history),
                 "saved_at": time.strftime("%Y-%m-%d %H:%M:%S")}
         items = {"state": ocp.args.StandardSave(state), "meta": ocp.args.JsonSave(meta)}
@@ -143,7 +151,7 @@ class Checkpoints:
                 skipped.append(self._quarantine(step, f"metadata unreadable ({_short(e)})"))
                 continue
             if config is not None:
-                diff = config_diff(meta["config"], _jsonable(config), ignore=ignore)
+                diff = config_diff(meta["config"], jsonable(config), ignore=ignore)
                 if diff:
                     raise CheckpointError(
                         f"checkpoint {path} was saved by a different config: {'; '.join(diff)}; "
@@ -225,7 +233,8 @@ def _read_meta(path: Path) -> dict:
     return meta
 
 
-def _jsonable(x: Any) -> Any:
+def jsonable(x: Any) -> Any:
+    """`x` as it reads back from JSON (tuples become lists)."""
     return json.loads(json.dumps(x))
 
 

@@ -143,6 +143,9 @@ class Config:
         return cls(**d)
 
 
+# Fields that do not change what a run computes: a resumed run may set them differently.
+RESUME_FREE = ("checkpoint_every", "keep_checkpoints")
+
 TIMESTEP = 0.005  # the body's time step (assets/quadruped.xml); trials are counted in it
 
 PRESETS: dict[str, dict[str, Any]] = {

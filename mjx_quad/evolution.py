@@ -27,7 +27,7 @@ import numpy as np
 from mjx_quad import body, ga, rollout
 from mjx_quad import checkpoint as ckpt
 from mjx_quad import result as result_mod
-from mjx_quad.config import Config
+from mjx_quad.config import RESUME_FREE, Config
 from mjx_quad.pytree import pytree_dataclass
 from mjx_quad.result import Result
 
@@ -163,10 +163,14 @@ def evolve(cfg: Config, *, progress: Callable[[str], None] | None = print, mj_mo
     report = progress if progress is not None else (lambda line: warnings.warn(line, stacklevel=3))
     store_dir = checkpoint_dir if checkpoint_dir is not None else resume
     t_start = time.perf_counter()
+    if resume is not None and not ckpt.has_checkpoints(resume):
+        raise ckpt.CheckpointError(f"{resume} holds no checkpoint to resume from (no finished "
+                                   f"step in {ckpt.checkpoint_root(resume)})")
     with contextlib.ExitStack() as stack:
         store = None
         if store_dir is not None:
-            if resume is None and ckpt.has_checkpoints(store_dir):
+            same = resume is not None and Path(resume).resolve() == Path(store_dir).resolve()
+            if not same and ckpt.has_checkpoints(store_dir):
                 raise ckpt.CheckpointError(
                     f"{store_dir} already holds checkpoints of a run; pass resume={str(store_dir)!r}"
                     " to continue it, or choose another directory")
@@ -203,10 +207,6 @@ def evolve(cfg: Config, *, progress: Callable[[str], None] | None = print, mj_mo
     return build_result(cfg, jax.device_get(state), history, fragility, timing)
 
 
-# Config fields that do not change what a run computes: a resumed run may set them differently.
-RESUME_FREE = ("checkpoint_every", "keep_checkpoints")
-
-
 def _history(chunks: list[dict]) -> dict[str, np.ndarray]:
     return {k: np.concatenate([m[k] for m in chunks]) for k in chunks[0]} if chunks else {}
 
@@ -226,7 +226,8 @@ def _save(cfg: Config, store, gen: int, state: GAState, chunks: list[dict], mx) 
 
 
 def _restore(cfg: Config, resume, store, mx, report) -> tuple[GAState, list[dict], int]:
-    source = store if store is not None and store.run_dir == Path(resume) else None
+    source = (store if store is not None and store.run_dir.resolve() == Path(resume).resolve()
+              else None)
     with contextlib.ExitStack() as stack:
         if source is None:
             source = stack.enter_context(ckpt.Checkpoints(resume, keep=cfg.keep_checkpoints))
