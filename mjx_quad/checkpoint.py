@@ -62,9 +62,13 @@ def resolve_run_dir(path: str | os.PathLike) -> Path:
     return path
 
 
+def list_steps(run_dir: str | os.PathLike) -> list[int]:
+    """Finished steps in a run directory, oldest first (without opening orbax)."""
+    return _steps_on_disk(checkpoint_root(run_dir))
+
+
 def has_checkpoints(run_dir: str | os.PathLike) -> bool:
-    root = checkpoint_root(run_dir)
-    return root.is_dir() and any(p.name.isdigit() for p in root.iterdir())
+    return bool(list_steps(run_dir))
 
 
 def read_config(run_dir: str | os.PathLike) -> Any:

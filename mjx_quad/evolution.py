@@ -160,7 +160,9 @@ def evolve(cfg: Config, *, progress: Callable[[str], None] | None = print, mj_mo
     else:
         mx = rollout.make_mjx_model(cfg, mj_model)
         run = make_chunk(cfg, mx, length)
+    # warnings go to `progress`, or with progress=None to `warnings.warn`
     report = progress if progress is not None else (lambda line: warnings.warn(line, stacklevel=3))
+    info = progress if progress is not None else (lambda line: None)
     store_dir = checkpoint_dir if checkpoint_dir is not None else resume
     t_start = time.perf_counter()
     if resume is not None and not ckpt.has_checkpoints(resume):
@@ -177,7 +179,7 @@ def evolve(cfg: Config, *, progress: Callable[[str], None] | None = print, mj_mo
             store = stack.enter_context(ckpt.Checkpoints(store_dir, keep=cfg.keep_checkpoints))
         state, chunks, start = init_state(cfg), [], 0
         if resume is not None:
-            state, chunks, start = _restore(cfg, resume, store, mx, report)
+            state, chunks, start = _restore(cfg, resume, store, mx, report, info)
         stop = stack.enter_context(ckpt.StopOnSignal(enabled=store is not None))
         every = -(-cfg.checkpoint_every // length) if cfg.checkpoint_every else 0
         n_chunks, compile_s = cfg.generations // length, None
@@ -225,7 +227,7 @@ def _save(cfg: Config, store, gen: int, state: GAState, chunks: list[dict], mx) 
     result_mod.write_history_csv(store.run_dir / "history.csv", history)
 
 
-def _restore(cfg: Config, resume, store, mx, report) -> tuple[GAState, list[dict], int]:
+def _restore(cfg: Config, resume, store, mx, report, info) -> tuple[GAState, list[dict], int]:
     source = (store if store is not None and store.run_dir.resolve() == Path(resume).resolve()
               else None)
     with contextlib.ExitStack() as stack:
@@ -242,7 +244,9 @@ def _restore(cfg: Config, resume, store, mx, report) -> tuple[GAState, list[dict
         raise ckpt.CheckpointError(f"checkpoint {source.root / str(r.step)} is not at a chunk "
                                    f"boundary of this config (chunk length {chunk_length(cfg)})")
     state = jax.tree.map(jnp.asarray, r.state)
-    report(f"resumed from generation {r.step} ({source.root / str(r.step)})")
+    if store is not None:   # the on-disk history is the restored checkpoint's from now on
+        result_mod.write_history_csv(store.run_dir / "history.csv", r.history)
+    info(f"resumed from generation {r.step} ({source.root / str(r.step)})")
     return state, ([r.history] if r.history else []), r.step
 
 
