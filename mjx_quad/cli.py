@@ -7,11 +7,13 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import signal
 import sys
 import time
 from pathlib import Path
 
 from mjx_quad.body import AssetError
+from mjx_quad.checkpoint import CheckpointError, Interrupted
 from mjx_quad.config import PRESETS, ConfigError, preset
 from mjx_quad.result import ResultError
 
@@ -22,7 +24,7 @@ def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="mjx-quad", description=__doc__.splitlines()[0])
     sub = p.add_subparsers(dest="command")
     e = sub.add_parser("evolve", help="evolve walkers and write a result directory")
-    e.add_argument("--preset", default=DEFAULT_PRESET, choices=sorted(PRESETS),
+    e.add_argument("--preset", default=None, choices=sorted(PRESETS),
                    help=f"named configuration (default: {DEFAULT_PRESET}, a CPU-sized run)")
     e.add_argument("--inputs", help="input preset: minimal (64 weights) or full (180)")
     e.add_argument("--generations", type=int)
@@ -32,7 +34,13 @@ def _parser() -> argparse.ArgumentParser:
     e.add_argument("--trials", type=int, help="perturbed trials a genome")
     e.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
                    help="any other Config field, e.g. --set friction=0.5 (repeatable)")
-    e.add_argument("-o", "--out", default=None, help="result directory (default runs/<preset>-<seed>-<time>)")
+    e.add_argument("--checkpoint-every", type=int, metavar="N",
+                   help="generations between checkpoints in the result directory (default 10)")
+    e.add_argument("--resume", metavar="DIR",
+                   help="continue the run checkpointed in DIR (its config unless options differ)")
+    e.add_argument("-o", "--out", default=None, help="result directory (default runs/<preset>-<seed>-<time>; "
+                   "with --resume, DIR)")
+    e.error = lambda message: _usage_error("evolve", message)
     s = sub.add_parser("show", help="print the summary of a result directory")
     s.add_argument("result")
     return p
@@ -47,9 +55,17 @@ def _parse_value(text: str):
     return tuple(v) if isinstance(v, list) else v
 
 
-def _config(args):
+def _usage_error(command: str, message: str):
+    print(f"mjx-quad {command}: error: {message} (see mjx-quad {command} --help)", file=sys.stderr)
+    sys.exit(2)
+
+
+def _config(args, base=None):
+    """The config of the options: the preset's (or `base`'s, when no preset is named) with the
+    options' fields replaced."""
     overrides = {}
-    for name in ("inputs", "generations", "population", "seed", "trial_seconds", "trials"):
+    for name in ("inputs", "generations", "population", "seed", "trial_seconds", "trials",
+                 "checkpoint_every"):
         v = getattr(args, name)
         if v is not None:
             overrides[name] = v
@@ -63,17 +79,40 @@ def _config(args):
     bad = sorted(set(overrides) - known)
     if bad:
         raise ConfigError(f"unknown Config field(s) {bad}")
-    return preset(args.preset, **overrides)
+    if base is not None and args.preset is None:
+        return dataclasses.replace(base, **overrides)
+    return preset(args.preset or DEFAULT_PRESET, **overrides)
 
 
 def _evolve(args) -> int:
-    cfg = _config(args)
-    from mjx_quad.evolution import evolve
-    out = Path(args.out or f"runs/{args.preset}-s{cfg.seed}-{time.strftime('%Y%m%d-%H%M%S')}")
-    print(f"mjx-quad: preset {args.preset}: population {cfg.population}, {cfg.generations} "
+    from mjx_quad import checkpoint
+    from mjx_quad.config import RESUME_FREE, Config
+    if args.resume:
+        args.resume = str(checkpoint.resolve_run_dir(args.resume))
+        saved = Config.from_dict(checkpoint.read_config(args.resume))
+        cfg = _config(args, base=saved)
+        diff = checkpoint.config_diff(checkpoint.jsonable(saved.to_dict()),
+                                      checkpoint.jsonable(cfg.to_dict()), ignore=RESUME_FREE)
+        if diff:
+            raise CheckpointError(f"cannot resume {args.resume} with other settings: "
+                                  f"{'; '.join(diff)} (leave the options out to use the run's)")
+        out = Path(args.out or args.resume)
+        what = f"resuming {args.resume}"
+    else:
+        cfg = _config(args)
+        out = Path(args.out or f"runs/{args.preset or DEFAULT_PRESET}-s{cfg.seed}-"
+                               f"{time.strftime('%Y%m%d-%H%M%S')}")
+        if out.exists() and (not out.is_dir() or checkpoint.has_checkpoints(out)
+                             or (out / "result.json").exists()):
+            raise ConfigError(f"{out} already holds a run or is not a directory: continue it with "
+                              f"--resume {out}, or choose another -o")
+        what = f"preset {args.preset or DEFAULT_PRESET}"
+    print(f"mjx-quad: {what}: population {cfg.population}, {cfg.generations} "
           f"generations, {cfg.trial_seconds:g} s trials x {cfg.trials}, inputs {cfg.inputs} "
           f"({cfg.num_weights} weights), seed {cfg.seed} -> {out}", flush=True)
-    result = evolve(cfg, progress=lambda line: print(line, flush=True))
+    from mjx_quad.evolution import evolve
+    result = evolve(cfg, progress=lambda line: print(line, flush=True), checkpoint_dir=out,
+                    resume=args.resume)
     result.save(out)
     print(f"wrote {out}  (best distance {result.history['best_distance'].max():.3f} m, "
           f"{result.timing['wall_s']:.0f} s)")
@@ -97,9 +136,13 @@ def main(argv: list[str] | None = None) -> int:
         args = _parser().parse_args(["evolve", *(argv or [])])
     try:
         return {"evolve": _evolve, "show": _show}[args.command](args)
-    except (ConfigError, AssetError, ResultError) as e:
+    except (ConfigError, AssetError, ResultError, CheckpointError, OSError) as e:
         print(f"mjx-quad: error: {e}", file=sys.stderr)
         return 2
+    except Interrupted as e:
+        print(f"mjx-quad: {e.signal_name}: stopped after generation {e.step}; checkpoint saved. "
+              f"Resume with: mjx-quad evolve --resume {e.run_dir}", file=sys.stderr)
+        return 128 + getattr(signal, e.signal_name, signal.SIGINT)
     except KeyboardInterrupt:
         print("mjx-quad: interrupted", file=sys.stderr)
         return 130
