@@ -79,6 +79,19 @@ def _program(base: Config, length: int) -> Callable:
     return jax.jit(run)
 
 
+_COMPILED: dict = {}
+
+
+def _compiled(base: Config, length: int, group: int, devices: tuple, prepare: Callable):
+    """The program compiled ahead of time for `group` runs on `devices` (cached), so its memory
+    use is known before it runs."""
+    key = (evolution._program_config(base), length, group, devices)
+    if key not in _COMPILED:
+        dummy = [dataclasses.replace(base, seed=i) for i in range(group)]
+        _COMPILED[key] = _program(key[0], length).lower(*prepare(dummy)).compile()
+    return _COMPILED[key]
+
+
 def _device_limit(device) -> int | None:
     stats = device.memory_stats() if hasattr(device, "memory_stats") else None
     return int(stats["bytes_limit"]) if stats and "bytes_limit" in stats else None
@@ -123,7 +136,6 @@ def evolve_runs(configs: Sequence[Config], progress: Callable[[str], None] | Non
     mesh = Mesh(np.array(devices), ("runs",))
     sharding = NamedSharding(mesh, PartitionSpec("runs"))
     length = evolution.chunk_length(base)
-    run = _program(base, length)
 
     def prepare(group):
         states = jax.vmap(lambda k: evolution.init_state(base, k))(
@@ -132,13 +144,13 @@ def evolve_runs(configs: Sequence[Config], progress: Callable[[str], None] | Non
 
     group = min(len(configs), max_runs or len(configs))
     group = max(nd, -(-group // nd) * nd)
-    compiled = run.lower(*prepare(_pad(configs[:group], nd))).compile()
     limit = _device_limit(devices[0])
-    planned = _planned_bytes(compiled)
-    while limit and planned and planned / nd > MEMORY_FRACTION * limit and group > nd:
-        group = max(nd, (group // 2) // nd * nd)
-        compiled = run.lower(*prepare(_pad(configs[:group], nd))).compile()
+    while True:   # plan before running: never die of OOM half-way through
+        compiled = _compiled(base, length, group, tuple(devices), prepare)
         planned = _planned_bytes(compiled)
+        if not (limit and planned and planned / nd > MEMORY_FRACTION * limit) or group <= nd:
+            break
+        group = max(nd, (group // 2) // nd * nd)
     if limit and planned and planned / nd > MEMORY_FRACTION * limit:
         raise MemoryError(f"one program of {group} runs needs {planned / 2**30:.1f} GiB, more "
                           f"than {MEMORY_FRACTION:.0%} of the device's {limit / 2**30:.1f} GiB; "
@@ -178,7 +190,7 @@ def evolve_runs(configs: Sequence[Config], progress: Callable[[str], None] | Non
 @functools.lru_cache(maxsize=8)
 def _retrial_program(base: Config) -> Callable:
     n, angle = base.retrials, base.retrial_angle
-    mx = evolution._default_model(base)
+    mx = evolution._default_model(base)   # keyed by the program config inside
 
     def run(genomes, phys, keys):
         def one(g, p, k):

@@ -27,6 +27,9 @@ _T975 = [12.706, 4.303, 3.182, 2.776, 2.571, 2.447, 2.365, 2.306, 2.262, 2.228, 
          2.060, 2.056, 2.052, 2.048, 2.045, 2.042]
 
 
+STAND_SUCCESS = 0.8   # standing fitness that counts as a stable stand (0 folded, 1 standing)
+
+
 def mean_ci95(x) -> tuple[float, float]:
     """Mean and half-width of its 95% confidence interval (Student t; 0 for one sample)."""
     x = np.asarray(x, float)
@@ -71,9 +74,12 @@ class SweepResult:
             fit_m, fit_ci = mean_ci95([r.best_fitness for r in runs])
             dist_m, dist_ci = mean_ci95([r.fragility["mean"] for r in runs])
             plateau = [plateau_generation(r.history["best_so_far"]) for r in runs]
-            rows.append({**values, "runs": len(runs), "fitness_mean": fit_m, "fitness_ci95": fit_ci,
-                         "retrial_distance_mean": dist_m, "retrial_distance_ci95": dist_ci,
-                         "plateau_generation_mean": float(np.mean(plateau))})
+            row = {**values, "runs": len(runs), "fitness_mean": fit_m, "fitness_ci95": fit_ci,
+                   "retrial_distance_mean": dist_m, "retrial_distance_ci95": dist_ci,
+                   "plateau_generation_mean": float(np.mean(plateau))}
+            if self.base.task == "stand":
+                row["stand_fraction"] = float(np.mean([r.best_fitness >= STAND_SUCCESS for r in runs]))
+            rows.append(row)
         return rows
 
     def save(self, path) -> Path:

@@ -1,0 +1,152 @@
+"""Throughput: robot-steps per second of (a) raw `mjx.step` with a fixed control, (b) the full
+rollout (policy + oscillator + physics), (c) whole GA generations (vmapped runs of population 30),
+and (d) native MuJoCo (`mujoco.rollout`, one thread per core) on the same model and step count;
+plus first-call compile time and device memory at each batch size. Prints one markdown table and,
+with --record, appends it to benchmarks/RESULTS.md with the date, device and command.
+
+    python benchmarks/throughput.py --batches 30 240 1024 4096 16384 --steps 200 [--record]
+"""
+
+import argparse
+import dataclasses
+import datetime
+import os
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+import jax  # noqa: E402
+import jax.numpy as jnp  # noqa: E402
+import mujoco  # noqa: E402
+import numpy as np  # noqa: E402
+from mujoco import mjx  # noqa: E402
+
+from mjx_quad import Config, body, ga, rollout, sweep  # noqa: E402
+from mjx_quad.config import TIMESTEP  # noqa: E402
+
+
+def timed(fn, *args):
+    """(seconds of the first call incl. compile, seconds of the second call)."""
+    t0 = time.perf_counter()
+    jax.block_until_ready(fn(*args))
+    t1 = time.perf_counter()
+    jax.block_until_ready(fn(*args))
+    return t1 - t0, time.perf_counter() - t1
+
+
+def peak_gib():
+    stats = jax.devices()[0].memory_stats() or {}
+    return stats.get("peak_bytes_in_use", 0) / 2**30
+
+
+def raw_step(cfg, batch, steps):
+    mx = rollout.make_mjx_model(cfg)
+    qpos0, _ = body.start_pose("walk")
+    d0 = mjx.make_data(mx).replace(qpos=jnp.asarray(qpos0, jnp.float32))
+    ds = jax.tree.map(lambda a: jnp.broadcast_to(a, (batch,) + a.shape), d0)
+    u = jnp.full((batch, 8), 0.5)
+
+    @jax.jit
+    def run(ds):
+        def body_fn(d, _):
+            return jax.vmap(mjx.step, in_axes=(None, 0))(mx, d.replace(ctrl=u)), None
+        return jax.lax.scan(body_fn, ds, None, length=steps)[0].qpos
+
+    return timed(run, ds)
+
+
+def full_rollout(cfg, batch, steps):
+    c = dataclasses.replace(cfg, trial_seconds=steps * TIMESTEP)
+    mx = rollout.make_mjx_model(c)
+    g = jnp.tile(ga.init_population(c, jax.random.PRNGKey(0)), (batch // c.population + 1, 1))[:batch]
+    phys = body.physics_from_config(c)
+    run = jax.jit(lambda g: rollout.simulate(c, mx, phys, g, rollout.no_perturbation(batch)).distance)
+    return timed(run, g)
+
+
+def generations(cfg, batch, steps, gens=2):
+    runs = max(1, batch // cfg.population)
+    c = dataclasses.replace(cfg, trial_seconds=steps * TIMESTEP, generations=gens, chunk=gens)
+    t0 = time.perf_counter()
+    results = sweep.evolve_runs(sweep.run_configs(c, range(runs)), progress=None)
+    first = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    sweep.evolve_runs(sweep.run_configs(c, range(runs)), progress=None)
+    return first, time.perf_counter() - t0, runs * cfg.population, len(results)
+
+
+def native(cfg, batch, steps, threads):
+    from mujoco import rollout as mjr
+    m = body.configure(body.load_mj_model(), cfg.solver_iterations, cfg.ls_iterations)
+    datas = [mujoco.MjData(m) for _ in range(threads)]
+    qpos0, _ = body.start_pose("walk")
+    d = mujoco.MjData(m)
+    d.qpos[:] = qpos0
+    mujoco.mj_forward(m, d)
+    size = mujoco.mj_stateSize(m, mujoco.mjtState.mjSTATE_FULLPHYSICS)
+    state = np.empty(size)
+    mujoco.mj_getState(m, d, state, mujoco.mjtState.mjSTATE_FULLPHYSICS)
+    init = np.tile(state, (batch, 1))
+    ctrl = np.full((batch, steps, m.nu), 0.5)
+    t0 = time.perf_counter()
+    mjr.rollout(m, datas, init, ctrl, nstep=steps)
+    return time.perf_counter() - t0
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--batches", type=int, nargs="+", default=[30, 240, 1024])
+    ap.add_argument("--steps", type=int, default=200)
+    ap.add_argument("--native-max", type=int, default=16384)
+    ap.add_argument("--skip", nargs="*", default=[], help="raw rollout generations native")
+    ap.add_argument("--set", action="append", default=[], help="Config field=value")
+    ap.add_argument("--record", action="store_true")
+    a = ap.parse_args()
+    over = {k: (float(v) if "." in v else int(v)) for k, v in (s.split("=") for s in a.set)}
+    cfg = Config(**over)
+    threads = os.cpu_count()
+    dev = jax.devices()[0]
+    rows = []
+    for b in a.batches:
+        row = {"batch": b}
+        if "raw" not in a.skip:
+            c, t = raw_step(cfg, b, a.steps)
+            row["raw mjx.step"] = b * a.steps / t
+            row["compile raw (s)"] = c - t
+        if "rollout" not in a.skip:
+            c, t = full_rollout(cfg, b, a.steps)
+            row["rollout"] = b * a.steps / t
+            row["ms/step rollout"] = 1e3 * t / a.steps
+        if "generations" not in a.skip:
+            first, t, robots, _ = generations(cfg, b, a.steps)
+            row["GA generations"] = robots * a.steps * 2 / t
+            row["first call (s)"] = first
+        if "native" not in a.skip and b <= a.native_max:
+            t = native(cfg, b, a.steps, threads)
+            row[f"native {threads} thr"] = b * a.steps / t
+        row["peak GiB"] = peak_gib()
+        rows.append(row)
+        print(row, flush=True)
+    cols = list(dict.fromkeys(k for r in rows for k in r))
+    lines = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
+    for r in rows:
+        lines.append("| " + " | ".join(
+            (f"{r[c]:,.0f}" if r[c] > 100 else f"{r[c]:.2f}") if isinstance(r.get(c), float)
+            else str(r.get(c, "")) for c in cols) + " |")
+    table = "\n".join(lines)
+    det = "deterministic" if "xla_gpu_deterministic_ops=true" in os.environ.get("XLA_FLAGS", "") else "default"
+    head = (f"## {datetime.date.today()} — {dev.device_kind} ({dev.platform}), throughput, "
+            f"XLA GPU ops {det}, solver {cfg.solver_iterations}/{cfg.ls_iterations}, "
+            f"{a.steps} steps, robot-steps/s\n\nCommand: `python benchmarks/{Path(__file__).name} "
+            f"{' '.join(sys.argv[1:])}`\n")
+    print("\n" + head + "\n" + table)
+    if a.record:
+        with open(ROOT / "benchmarks" / "RESULTS.md", "a") as f:
+            f.write("\n" + head + "\n" + table + "\n")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,144 @@
+"""Sweeps: a run inside a vmapped, sharded program computes what `evolve` computes alone."""
+
+import dataclasses
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from mjx_quad import ConfigError, cli, evolve
+from mjx_quad.sweep import evolve_runs, run_configs, sweep
+from mjx_quad.sweep_result import SweepResult, mean_ci95, plateau_generation
+from mjx_quad.sweep_spec import load_spec
+
+from conftest import TINY
+
+ROOT = Path(__file__).resolve().parent.parent
+SEEDS = [3, 4]
+GRID = {"friction": [0.2, 0.5]}
+
+
+@pytest.fixture(scope="module")
+def four_runs():
+    return evolve_runs(run_configs(TINY, SEEDS, GRID), progress=None)
+
+
+def test_run_in_sweep_matches_evolve_alone(four_runs, tiny_result):
+    # The batched program may round differently from the single run (XLA compiles another
+    # shape; here friction is a batched array). On these short trials the difference stays at
+    # float32 rounding; on long, chaotic trials only the distribution agrees (next test).
+    r = four_runs[0]
+    assert r.config == TINY          # friction 0.2, seed 3
+    for k in ("best", "mean", "min", "best_so_far", "best_distance"):
+        np.testing.assert_allclose(r.history[k], tiny_result.history[k], rtol=1e-4, atol=1e-7,
+                                   err_msg=k)
+    np.testing.assert_allclose(r.best_genome, tiny_result.best_genome, rtol=1e-5, atol=1e-6)
+
+
+def test_sweep_agrees_with_evolve_in_distribution():
+    cfg = dataclasses.replace(TINY, trial_seconds=1.5, generations=2, seed=0)
+    seeds = list(range(6))
+    alone = [evolve(dataclasses.replace(cfg, seed=s), progress=None).best_fitness for s in seeds]
+    swept = [r.best_fitness for r in evolve_runs(run_configs(cfg, seeds), progress=None)]
+    ma, ca = mean_ci95(alone)
+    ms, cs = mean_ci95(swept)
+    assert abs(ma - ms) <= max(ca, cs), (alone, swept)
+
+
+def test_runs_differ_by_seed_and_parameter(four_runs):
+    assert [(r.config.friction, r.config.seed) for r in four_runs] == [
+        (0.2, 3), (0.2, 4), (0.5, 3), (0.5, 4)]
+    bests = [r.history["best"].tobytes() for r in four_runs]
+    assert len(set(bests)) == 4
+
+
+SHARDED = """
+import json, os, sys
+sys.path.insert(0, {root!r}); sys.path.insert(0, {tests!r})
+import jax
+from conftest import TINY
+from mjx_quad.sweep import evolve_runs, run_configs
+assert len(jax.devices()) == 4, jax.devices()
+rs = evolve_runs(run_configs(TINY, {seeds}, {grid}), progress=None)
+print(json.dumps([r.history["best"].tolist() + r.history["mean"].tolist() for r in rs]))
+"""
+
+
+def test_sharded_over_four_devices_equals_unsharded(four_runs):
+    env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=4",
+               JAX_PLATFORMS="cpu")
+    code = SHARDED.format(root=str(ROOT), tests=str(ROOT / "tests"), seeds=SEEDS, grid=GRID)
+    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env,
+                       timeout=600)
+    assert p.returncode == 0, p.stderr[-2000:]
+    sharded = np.array(json.loads(p.stdout.strip().splitlines()[-1]))
+    local = np.array([r.history["best"].tolist() + r.history["mean"].tolist() for r in four_runs])
+    # each device runs a quarter of the batch: the same numbers up to float32 rounding
+    np.testing.assert_allclose(sharded, local, rtol=1e-4, atol=1e-7)
+
+
+def test_sweep_result_round_trip_and_stats(four_runs, tmp_path):
+    sr = SweepResult(name="t", base=TINY, grid=GRID, seeds=SEEDS,
+                     points=[{"friction": 0.2}, {"friction": 0.5}], point_of_run=[0, 0, 1, 1],
+                     results=four_runs)
+    stats = sr.point_stats()
+    assert [s["runs"] for s in stats] == [2, 2]
+    m, ci = mean_ci95([four_runs[0].best_fitness, four_runs[1].best_fitness])
+    assert stats[0]["fitness_mean"] == pytest.approx(m) and stats[0]["fitness_ci95"] == pytest.approx(ci)
+    sr.save(tmp_path / "sw")
+    back = SweepResult.load(tmp_path / "sw")
+    np.testing.assert_array_equal(back.results[3].history["best"], four_runs[3].history["best"])
+    lines = (tmp_path / "sw" / "summary.csv").read_text().splitlines()
+    assert lines[0] == "run,point,seed,friction,best_fitness,retrial_mean,retrial_std"
+    assert len(lines) == 5
+
+
+def test_statistics_helpers():
+    m, ci = mean_ci95([1.0, 2.0, 3.0])
+    assert m == 2.0 and ci == pytest.approx(4.303 * 1.0 / np.sqrt(3), rel=1e-4)
+    assert mean_ci95([5.0]) == (5.0, 0.0)
+    assert plateau_generation(np.array([0.0, 0.5, 0.96, 1.0])) == 2
+
+
+def test_shape_fields_become_separate_programs(four_runs):
+    sr = sweep(TINY, {"friction": [0.2, 0.5], "trial_seconds": [0.5]}, seeds=SEEDS, progress=None)
+    assert len(sr.results) == 4 and sr.point_of_run == [0, 0, 1, 1]
+    for a, b in zip(sr.results, four_runs):     # the same program as four_runs: same numbers
+        np.testing.assert_array_equal(a.history["best"], b.history["best"])
+    with pytest.raises(ConfigError, match="pitch"):
+        sweep(TINY, {"pitch": [0.1, 0.9]}, seeds=[0], progress=None)
+    with pytest.raises(ConfigError, match="frictoin"):
+        sweep(TINY, {"frictoin": [0.1]}, seeds=[0], progress=None)
+
+
+@pytest.mark.parametrize("name", ["friction", "pitch", "strength", "inputs", "standing"])
+def test_sweep_files_load(name):
+    full = load_spec(ROOT / "sweeps" / f"{name}.toml")
+    tiny = load_spec(ROOT / "sweeps" / f"{name}.toml", tiny=True)
+    assert len(full.seeds) == 8 and full.config.population == 30
+    assert tiny.config.population < 10 and len(tiny.seeds) <= 2
+    assert set(tiny.grid) == set(full.grid) and full.grid
+
+
+def test_bad_sweep_file_is_named(tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text('preset = "paper"\n[grid]\npitch = [0.0, 2.0]\n')
+    with pytest.raises(ConfigError, match="bad.toml.*pitch"):
+        load_spec(bad)
+    bad.write_text("this is = = not toml")
+    with pytest.raises(ConfigError, match="TOML"):
+        load_spec(bad)
+
+
+def test_cli_sweep_tiny_writes_figures(tmp_path, capsys):
+    out = tmp_path / "fr"
+    assert cli.main(["sweep", str(ROOT / "sweeps" / "friction.toml"), "--tiny", "-o", str(out)]) == 0
+    for name in ("sweep.json", "summary.csv", "points.csv", "final_fitness.png", "curves.png"):
+        assert (out / name).is_file(), name
+    assert (out / "final_fitness.png").stat().st_size > 10_000
+    assert "friction=0.1" in capsys.readouterr().out
+    assert len(SweepResult.load(out).results) == 4
