@@ -43,6 +43,21 @@ def _parser() -> argparse.ArgumentParser:
     e.error = lambda message: _usage_error("evolve", message)
     s = sub.add_parser("show", help="print the summary of a result directory")
     s.add_argument("result")
+    a = sub.add_parser("analyze", help="write the pictures and summary.json of a result directory")
+    a.add_argument("result")
+    a.add_argument("--engine", default="native", help="engine of the replays: native (default), "
+                   "native_as_mjx or mjx")
+    a.add_argument("--compare", default="native,native_as_mjx,mjx",
+                   help="engines compared over the same re-trials (comma list; '' for none)")
+    a.add_argument("--retrials", type=int, default=32, help="re-trials of each comparison")
+    a.add_argument("-o", "--out", default=None, help="picture directory (default RESULT/analysis)")
+    r = sub.add_parser("render", help="write a video (MP4 or GIF) of the best genome walking")
+    r.add_argument("result")
+    r.add_argument("-o", "--out", default="walker.mp4", help="video file, .mp4 or .gif")
+    r.add_argument("--engine", default="native", help="native (default), native_as_mjx or mjx")
+    r.add_argument("--seconds", type=float, help="only the first S seconds of the trial")
+    r.add_argument("--fps", type=float, default=25.0)
+    r.add_argument("--size", default="320x240", help="WIDTHxHEIGHT, at most 640x480")
     return p
 
 
@@ -130,12 +145,57 @@ def _show(args) -> int:
     return 0
 
 
+def _analysis_errors(fn):
+    """Replay, render and analysis refuse bad values with ValueError: one line, exit 2."""
+    def run(args) -> int:
+        try:
+            return fn(args)
+        except ValueError as e:
+            if isinstance(e, (ConfigError, AssetError, ResultError)):
+                raise
+            print(f"mjx-quad: error: {e}", file=sys.stderr)
+            return 2
+    return run
+
+
+@_analysis_errors
+def _analyze(args) -> int:
+    from mjx_quad.analysis import analyze
+    from mjx_quad.result import Result
+    r = Result.load(args.result)
+    out = Path(args.out) if args.out else Path(args.result) / "analysis"
+    compare = tuple(e for e in args.compare.split(",") if e)
+    s = analyze(r, out, engine=args.engine, compare=compare, n=args.retrials,
+                log=lambda line: print(line, flush=True))
+    print(f"{args.result}: distance {s['distance']:+.3f} m on {s['engine']} "
+          f"({s['speed']:+.3f} m/s), gait {s['gait']['feet']} (feet; {s['gait']['legs']} counting "
+          f"shins), fitness {s['best_fitness']:.4f} (generation {s['best_generation']})")
+    print(f"wrote pictures and summary.json to {out}")
+    return 0
+
+
+@_analysis_errors
+def _render(args) -> int:
+    from mjx_quad.render import render
+    from mjx_quad.result import Result
+    try:
+        width, height = (int(v) for v in args.size.lower().split("x"))
+    except ValueError:
+        raise ValueError(f"--size expects WIDTHxHEIGHT, got {args.size!r}") from None
+    r = Result.load(args.result)
+    path = render(r.config, r.best_genome, args.out, engine=args.engine, fps=args.fps,
+                  width=width, height=height, seconds=args.seconds)
+    print(f"wrote {path}")
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     if args.command is None:
         args = _parser().parse_args(["evolve", *(argv or [])])
     try:
-        return {"evolve": _evolve, "show": _show}[args.command](args)
+        return {"evolve": _evolve, "show": _show, "analyze": _analyze,
+                "render": _render}[args.command](args)
     except (ConfigError, AssetError, ResultError, CheckpointError, OSError) as e:
         print(f"mjx-quad: error: {e}", file=sys.stderr)
         return 2

@@ -28,6 +28,10 @@ class RenderError(ValueError):
 
 
 def _renderer(m: mujoco.MjModel, width: int, height: int) -> mujoco.Renderer:
+    w, h = m.vis.global_.offwidth, m.vis.global_.offheight
+    if not (0 < width <= w and 0 < height <= h):
+        raise RenderError(f"image size {width}x{height} is invalid: at most {w}x{h} (the MJCF's "
+                          f"offscreen buffer)")
     try:
         return mujoco.Renderer(m, height=height, width=width)
     except Exception as e:  # GL context creation fails with several exception types

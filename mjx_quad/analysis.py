@@ -1,0 +1,172 @@
+"""Experiments on an evolved genome and the `analyze` report of a result directory (paper:
+"Evolution of Walking": the period experiment and the founder effect; README "Determinism": a
+walker is judged by its distance over perturbed re-trials, never by one trajectory).
+
+Engines are compared over the *same* perturbed re-trials: their means agree when
+|mean_a - mean_b| <= 3 * sqrt(s_a^2 / n + s_b^2 / n) (`agree`), the three-standard-error bound of
+a difference of two sample means (a false alarm in about 0.3 % of comparisons of equal engines;
+pairing the perturbations only makes the true spread of the difference smaller).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import os
+from pathlib import Path
+
+import jax
+import numpy as np
+
+from mjx_quad import gait, plots, replay, rollout
+from mjx_quad.config import TIMESTEP
+
+PERIOD_FACTORS = tuple(float(f) for f in np.round(2.0 ** np.linspace(-1, 1, 9), 3))
+
+
+def perturbations(key, n: int, angle: float, velocity: float | None = None,
+                  friction: float = 0.0) -> rollout.Perturbation:
+    """n start perturbations drawn as the GA and `evolution.retrial` draw them."""
+    velocity = angle if velocity is None else velocity
+    return jax.device_get(rollout.sample_perturbation(key, n, angle, velocity, friction))
+
+
+def summarize(d: np.ndarray, unstable: np.ndarray | None = None) -> dict:
+    d = np.asarray(d, float)
+    return {"mean": float(d.mean()), "std": float(d.std(ddof=1)) if len(d) > 1 else 0.0,
+            "se": float(d.std(ddof=1) / math.sqrt(len(d))) if len(d) > 1 else 0.0,
+            "min": float(d.min()), "max": float(d.max()), "n": int(len(d)),
+            "unstable": int(np.sum(unstable)) if unstable is not None else 0,
+            "distances": d.tolist()}
+
+
+def agree(a: dict, b: dict, k: float = 3.0) -> bool:
+    """Whether two summaries' means agree within k standard errors of their difference."""
+    return abs(a["mean"] - b["mean"]) <= k * math.hypot(a["se"], b["se"])
+
+
+def engine_comparison(cfg, genome, n: int = 32, angle: float | None = None, key=None,
+                      engines=replay.ENGINES) -> dict[str, dict]:
+    """Distance summary of `genome` on each engine over the same n perturbed re-trials."""
+    angle = cfg.retrial_angle if angle is None else angle
+    key = jax.random.PRNGKey(cfg.seed + 104729) if key is None else key
+    pert = perturbations(key, n, angle)
+    return {e: summarize(*replay.distances(cfg, genome, pert, engine=e)) for e in engines}
+
+
+def fragility(cfg, genome, engine: str = "native", n: int = 64, angle: float | None = None,
+              friction: float = 0.05, pose: float = 0.05, key=None) -> dict[str, dict]:
+    """Distance over n re-trials under three kinds of small change: the re-trial perturbation
+    (joint angles and velocities N(0, angle)), the floor friction (x 1 + N(0, friction)), and
+    the initial pose (joint angles N(0, pose) rad)."""
+    angle = cfg.retrial_angle if angle is None else angle
+    key = jax.random.PRNGKey(cfg.seed + 7919) if key is None else key
+    k1, k2, k3 = jax.random.split(key, 3)
+    groups = {
+        f"joints N(0, {angle:g}) rad, rad/s": perturbations(k1, n, angle),
+        f"friction x (1 + N(0, {friction:g}))": perturbations(k2, n, 0.0, 0.0, friction),
+        f"initial pose: joints N(0, {pose:g}) rad": perturbations(k3, n, pose, 0.0),
+    }
+    return {name: summarize(*replay.distances(cfg, genome, p, engine=engine))
+            for name, p in groups.items()}
+
+
+def period_experiment(cfg, genome, factors=PERIOD_FACTORS, engine: str = "native", n: int = 8,
+                      angle: float | None = None, key=None) -> np.ndarray:
+    """(len(factors), n) distances with the period gene scaled by each factor, each on the same
+    n perturbed re-trials (the paper: a walker with a changed period stops walking)."""
+    angle = cfg.retrial_angle if angle is None else angle
+    key = jax.random.PRNGKey(cfg.seed + 15485863) if key is None else key
+    pert = perturbations(key, n, angle)
+    g = np.asarray(genome, np.float32)
+    out = []
+    for f in factors:
+        h = g.copy()
+        h[cfg.num_weights] *= f
+        out.append(replay.distances(cfg, h, pert, engine=engine)[0])
+    return np.array(out)
+
+
+def gait_of(traj: replay.Trajectory) -> dict:
+    """Gait class from the feet, and from feet-or-shins (a robot walking on its knees)."""
+    feet = gait.classify(traj.contacts, TIMESTEP)
+    legs = gait.classify(traj.contacts | traj.shin_contacts, TIMESTEP)
+    return {"feet": feet.name, "feet_detail": feet.describe(), "legs": legs.name,
+            "legs_detail": legs.describe()}
+
+
+def analyze(result, out_dir: str | os.PathLike, engine: str = "native",
+            compare=replay.ENGINES, n: int = 32, period_n: int = 8,
+            log=print) -> dict:
+    """Write every picture of a result into `out_dir` and return (and write) the summary."""
+    cfg, genome = result.config, np.asarray(result.best_genome, np.float32)
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    say = log or (lambda _: None)
+    traj = replay.replay(cfg, genome, engine=engine)
+    say(f"replayed the best genome on {engine}: {traj.distance:+.3f} m")
+    plots.footfall(traj, out / "footfall.png")
+    plots.neural_traces(traj, cfg, out / "neural_traces.png")
+    lags = {"front_left": plots.lag_stats(traj, 0), "rear_left": plots.lag_stats(traj, 2)}
+    frag = fragility(cfg, genome, engine, n=2 * n)
+    plots.fragility({k: v["distances"] for k, v in frag.items()}, out / "fragility.png",
+                    recorded=_recorded_distance(result))
+    say("fragility: " + "; ".join(f"{k}: {v['mean']:+.3f} +- {v['std']:.3f} m"
+                                  for k, v in frag.items()))
+    periods = period_experiment(cfg, genome, engine=engine, n=period_n)
+    plots.period_experiment(PERIOD_FACTORS, periods, out / "period_experiment.png")
+    plots.gene_drift(result.history["best_genome"], out / "gene_drift.png")
+    plots.fitness(result.history, out / "fitness.png")
+    engines = engine_comparison(cfg, genome, n=n, engines=tuple(compare)) if compare else {}
+    if engines:
+        plots.engines({k: v["distances"] for k, v in engines.items()}, out / "engines.png")
+        say("engines: " + "; ".join(f"{k} {v['mean']:+.3f} +- {v['std']:.3f} m"
+                                    for k, v in engines.items()))
+    summary = {
+        "engine": engine, "distance": traj.distance, "speed": traj.speed,
+        "unstable": traj.unstable, "gait": gait_of(traj), "lags": lags,
+        "best_fitness": result.best_fitness, "recorded_distance": _recorded_distance(result),
+        "best_generation": result.best_generation,
+        "fragility": frag, "engines": engines,
+        "agree_with_mjx": {e: agree(v, engines["mjx"]) for e, v in engines.items()
+                           if e != "mjx" and "mjx" in engines},
+        "period_experiment": {"factors": list(PERIOD_FACTORS), "mean": periods.mean(1).tolist(),
+                              "distances": periods.tolist()},
+        "oscillator_genes": dict(zip(plots.OSC_GENES, genome[-3:].tolist())),
+        "founder": founder_stats(result.history["best_genome"]),
+    }
+    (out / "summary.json").write_text(json.dumps(summary, indent=2, default=_json))
+    return summary
+
+
+def founder_stats(history: np.ndarray) -> dict:
+    """How much the best genome's oscillator genes move after the first fifth of the run,
+    against the range they span in generation 0's population draw (init ranges)."""
+    h = np.asarray(history)
+    start = max(1, len(h) // 5)
+    late = h[start:, -3:]
+    return {"from_generation": int(start),
+            "oscillator_std_after": late.std(axis=0).tolist() if len(late) else [0.0] * 3,
+            "oscillator_changes": int(np.sum(np.any(np.diff(h[:, -3:], axis=0) != 0, axis=1)))}
+
+
+def _recorded_distance(result) -> float | None:
+    if result.config.task != "walk":
+        return None
+    return float(result.history["best_distance"][result.best_generation]) \
+        if 0 <= result.best_generation < len(result.history["best_distance"]) else None
+
+
+def _json(x):
+    if isinstance(x, (np.floating, np.integer, np.bool_)):
+        return x.item()
+    if isinstance(x, np.ndarray):
+        return x.tolist()
+    if dataclasses.is_dataclass(x):
+        return dataclasses.asdict(x)
+    raise TypeError(type(x))
+
+
+__all__ = ["agree", "analyze", "engine_comparison", "fragility", "period_experiment",
+           "perturbations", "summarize", "PERIOD_FACTORS"]

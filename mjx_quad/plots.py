@@ -1,0 +1,175 @@
+"""Pictures of a result (matplotlib, Agg backend; each function returns a Figure and writes a PNG
+when given a path). Paper sections: "Evolution of Walking" (Figure 4 traces, the period
+experiment, the founder effect) and the gait figures.
+"""
+
+from __future__ import annotations
+
+import os
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+LEG_NAMES = ("front left", "front right", "rear left", "rear right")
+OSC_GENES = ("period", "lr_offset", "fr_offset")
+
+
+def _save(fig, path):
+    if path is not None:
+        fig.savefig(os.fspath(path), dpi=110, bbox_inches="tight")
+    return fig
+
+
+def footfall(traj, path=None, seconds: float | None = 4.0, title: str = ""):
+    """Which foot (and which shin) is on the ground when: one row per leg, the last `seconds`."""
+    t, c, s = traj.time, traj.contacts, traj.shin_contacts
+    if seconds is not None:
+        keep = t >= t[-1] - seconds
+        t, c, s = t[keep], c[keep], s[keep]
+    dt = t[1] - t[0] if len(t) > 1 else 1.0
+    fig, ax = plt.subplots(figsize=(9, 2.6))
+    for j in range(4):
+        y = 3 - j
+        for mask, color, h in ((c[:, j], "black", 0.7), (s[:, j] & ~c[:, j], "tab:orange", 0.35)):
+            on = np.flatnonzero(mask)
+            if len(on):
+                ax.broken_barh([(t[i], dt) for i in on], (y - h / 2, h), color=color, lw=0)
+    ax.set_yticks(range(4), LEG_NAMES[::-1])
+    ax.set_xlabel("time (s)")
+    ax.set_title(title or "footfalls (black: foot on the floor, orange: only the shin)")
+    ax.set_xlim(t[0], t[-1] + dt)
+    return _save(fig, path)
+
+
+def neural_traces(traj, cfg, path=None, seconds: float = 3.0):
+    """Figure 4 of the paper: oscillator input, network outputs (hip, knee) and joint angles of
+    the front-left and rear-left legs over the last `seconds`, so the lag can be seen."""
+    keep = traj.time >= traj.time[-1] - seconds
+    t = traj.time[keep]
+    out = traj.outputs[keep]
+    fig, axes = plt.subplots(2, 1, figsize=(9, 5.5), sharex=True)
+    for ax, leg in zip(axes, (0, 2)):
+        ax.step(t, traj.osc[keep, leg], where="post", color="black", lw=1.2, label="oscillator")
+        if cfg.symmetry == "two_networks":
+            hip_out, knee_out = out[:, leg, 0], out[:, leg, 1]
+        else:
+            idx = np.array([0, 1, 0, 1, 2, 3, 2, 3]) if cfg.symmetry == "shared_outputs" else np.arange(8)
+            hip_out, knee_out = out[:, idx[2 * leg]], out[:, idx[2 * leg + 1]]
+        ax.plot(t, hip_out, color="tab:blue", label="hip output")
+        ax.plot(t, knee_out, color="tab:green", label="knee output")
+        ax.plot(t, traj.joint_pos[keep, 2 * leg], "--", color="tab:blue", label="hip angle (rad)")
+        ax.plot(t, traj.joint_pos[keep, 2 * leg + 1], "--", color="tab:green",
+                label="knee angle (rad)")
+        ax.set_ylabel(LEG_NAMES[leg])
+        ax.axhline(0, color="grey", lw=0.5)
+    axes[0].legend(loc="upper right", fontsize=7, ncol=5)
+    axes[-1].set_xlabel("time (s)")
+    axes[0].set_title("neural traces (paper Figure 4): outputs lag the oscillator, angles lag more")
+    return _save(fig, path)
+
+
+def lag_stats(traj, leg: int = 0) -> dict[str, float]:
+    """Median delay (s) from each oscillator sign change of `leg` to the next sign change of its
+    hip output and of its hip velocity (the leg reversing), over the second half of the trial."""
+    half = len(traj.time) // 2
+    t = traj.time[half:]
+    osc = traj.osc[half:, leg]
+    out = traj.outputs[half:, leg, 0] if traj.outputs.ndim == 3 else traj.outputs[half:, 2 * leg]
+    vel = traj.joint_vel[half:, 2 * leg]
+    switches = np.flatnonzero(np.diff(osc) != 0) + 1
+
+    def delay(x):
+        flips = np.flatnonzero(np.diff(np.sign(x)) != 0) + 1
+        d = [t[flips[np.searchsorted(flips, i)]] - t[i] for i in switches
+             if np.searchsorted(flips, i) < len(flips)]
+        return float(np.median(d)) if d else float("nan")
+
+    return {"output_lag_s": delay(out), "hip_reversal_lag_s": delay(vel)}
+
+
+def period_experiment(factors, distances, path=None):
+    """Distance against the scale of the period gene (mean and spread over re-trials)."""
+    d = np.asarray(distances)
+    fig, ax = plt.subplots(figsize=(6, 3.8))
+    mean = d.mean(axis=1)
+    ax.fill_between(factors, d.min(axis=1), d.max(axis=1), color="tab:blue", alpha=0.2,
+                    label="min..max over re-trials")
+    ax.plot(factors, mean, "o-", color="tab:blue", label="mean")
+    ax.axvline(1.0, color="grey", ls=":")
+    ax.axhline(0.0, color="black", lw=0.5)
+    ax.set_xscale("log", base=2)
+    ax.set_xticks(factors, [f"{f:g}" for f in np.round(factors, 2)])
+    ax.set_xlabel("period gene x factor")
+    ax.set_ylabel("forward distance (m)")
+    ax.set_title("oscillator-period perturbation")
+    ax.legend(fontsize=8)
+    return _save(fig, path)
+
+
+def gene_drift(best_genome_history, path=None):
+    """The best genome of each generation, gene by gene (weights grey, the three oscillator genes
+    in colour): few founders, then small changes (the paper's founder effect)."""
+    h = np.asarray(best_genome_history)
+    gens = np.arange(len(h))
+    fig, (ax0, ax1) = plt.subplots(2, 1, figsize=(8, 5.5), sharex=True,
+                                   gridspec_kw={"height_ratios": [2, 1]})
+    im = ax0.imshow(h[:, :-3].T, aspect="auto", cmap="coolwarm", interpolation="nearest",
+                    vmin=-np.abs(h[:, :-3]).max(), vmax=np.abs(h[:, :-3]).max(),
+                    extent=(-0.5, len(h) - 0.5, h.shape[1] - 3.5, -0.5))
+    fig.colorbar(im, ax=ax0, label="weight")
+    ax0.set_ylabel("weight gene")
+    ax0.set_title("gene drift of the best genome of each generation")
+    for k, (name, color) in enumerate(zip(OSC_GENES, ("tab:red", "tab:green", "tab:purple"))):
+        ax1.plot(gens, h[:, -3 + k], "o-", ms=3, color=color, label=name)
+    ax1.set_xlabel("generation")
+    ax1.set_ylabel("oscillator gene")
+    ax1.legend(fontsize=8, ncol=3)
+    return _save(fig, path)
+
+
+def fitness(history, path=None):
+    """Best, mean and best-so-far fitness over generations."""
+    fig, ax = plt.subplots(figsize=(6, 3.8))
+    g = np.arange(len(history["best"]))
+    ax.plot(g, history["best_so_far"], color="black", label="best so far")
+    ax.plot(g, history["best"], color="tab:blue", label="best of generation")
+    ax.plot(g, history["mean"], color="tab:orange", label="mean")
+    ax.set_xlabel("generation")
+    ax.set_ylabel("fitness")
+    ax.legend(fontsize=8)
+    ax.set_title("fitness over generations")
+    return _save(fig, path)
+
+
+def fragility(groups: dict[str, np.ndarray], path=None, recorded: float | None = None):
+    """Histograms of distance over perturbed re-trials, one panel per kind of perturbation."""
+    fig, axes = plt.subplots(1, len(groups), figsize=(4 * len(groups), 3.4), squeeze=False)
+    for ax, (name, d) in zip(axes[0], groups.items()):
+        d = np.asarray(d).ravel()
+        ax.hist(d, bins=min(20, max(5, len(d) // 3)), color="tab:blue", alpha=0.8)
+        ax.axvline(d.mean(), color="black", label=f"mean {d.mean():.2f} m")
+        if recorded is not None:
+            ax.axvline(recorded, color="tab:red", ls="--", label=f"evolved trial {recorded:.2f} m")
+        ax.set_title(name, fontsize=9)
+        ax.set_xlabel("forward distance (m)")
+        ax.legend(fontsize=7)
+    axes[0][0].set_ylabel("re-trials")
+    return _save(fig, path)
+
+
+def engines(groups: dict[str, np.ndarray], path=None):
+    """Distance over the same perturbed re-trials on each engine (box plots)."""
+    fig, ax = plt.subplots(figsize=(6, 3.6))
+    names = list(groups)
+    ax.boxplot([np.asarray(groups[n]) for n in names], showmeans=True)
+    ax.set_xticks(range(1, len(names) + 1), names)
+    ax.set_ylabel("forward distance (m)")
+    ax.set_title("engines over the same perturbed re-trials")
+    return _save(fig, path)
+
+
+__all__ = ["footfall", "neural_traces", "lag_stats", "period_experiment", "gene_drift",
+           "fitness", "fragility", "engines"]
