@@ -22,6 +22,7 @@ DEFAULT_PRESET = "demo"
 
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="mjx-quad", description=__doc__.splitlines()[0])
+    p.error = lambda message: _usage_error("", message)
     sub = p.add_subparsers(dest="command")
     e = sub.add_parser("evolve", help="evolve walkers and write a result directory")
     e.add_argument("--preset", default=None, choices=sorted(PRESETS),
@@ -71,7 +72,9 @@ def _parse_value(text: str):
 
 
 def _usage_error(command: str, message: str):
-    print(f"mjx-quad {command}: error: {message} (see mjx-quad {command} --help)", file=sys.stderr)
+    """argparse's error, as one line (argparse prints the usage too) and exit status 2."""
+    name = f"mjx-quad {command}".strip()
+    print(f"{name}: error: {message} (see {name} --help)", file=sys.stderr)
     sys.exit(2)
 
 

@@ -89,7 +89,7 @@ def make_generation(cfg: Config, mx) -> Callable:
         i = jnp.argmax(scored)
         better = scored[i] > state.best_fitness
         pick = lambda new, old: jnp.where(better, new, old)
-        g_best = jnp.argmax(fitness)
+        g_best = jnp.argmax(jnp.where(blew_up, -jnp.inf, fitness))   # a stable one if any
         distance = outcome.distance.mean(axis=1)
         metrics = {
             "best": fitness[g_best], "mean": fitness.mean(), "min": fitness.min(),

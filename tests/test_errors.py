@@ -1,0 +1,246 @@
+"""Nothing silently wrong: physics blow-ups, invalid configs (property-based), results and genomes
+of the wrong layout, and the command line's one-line errors."""
+
+import dataclasses
+import json
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from hypothesis import given, settings, strategies as st
+
+from mjx_quad import Config, ConfigError, Result, ResultError, cli, evolve, ga
+from mjx_quad import checkpoint as ckpt
+from mjx_quad import evolution
+from mjx_quad.inputs import INPUTS, PRESETS as INPUT_PRESETS
+from mjx_quad.result import check_genome
+
+from conftest import TINY
+
+
+# ---- physics blow-ups ------------------------------------------------------------------------
+
+def test_a_config_that_blows_up_every_trial_is_counted_and_never_best(tmp_path):
+    # floor friction 30 makes every robot's state NaN within 0.5 s (it shares TINY's program)
+    cfg = dataclasses.replace(TINY, friction=30.0)
+    lines = []
+    r = evolve(cfg, progress=lines.append)
+    h = r.history
+    np.testing.assert_array_equal(h["unstable"], cfg.population)
+    for k in ("best", "mean", "min", "best_distance", "mean_distance"):
+        np.testing.assert_array_equal(h[k], 0.0, err_msg=k)
+    np.testing.assert_array_equal(r.final_fitness, 0.0)
+    assert (r.best_generation, r.best_fitness) == (-1, -1.0)   # no best genome at all
+    assert np.all(np.isfinite(r.best_genome)) and np.all(np.isfinite(r.final_population))
+    assert any("24 of 24 trials (100.0%) became unstable" in line for line in lines)
+    assert any("no genome was ever scored with every trial stable" in line for line in lines)
+    assert Result.load(r.save(tmp_path / "r")).best_generation == -1
+
+
+def test_genomes_that_blow_up_are_never_parents_elites_or_best():
+    # on a steep slippery slope silent networks slide back: every stable genome scores exactly 0,
+    # as do the two NaN genomes in slots 0 and 1, which the tie order would make the elites
+    cfg = dataclasses.replace(TINY, pitch=0.45, friction=0.05)
+    s0 = evolution.init_state(cfg)
+    pop = np.array(s0.population)
+    pop[:, :cfg.num_weights] = 0.0
+    pop[:2] = np.nan
+    s0 = s0.replace(population=jnp.asarray(pop))
+    s, m = evolution._cached_chunk(cfg, 2)(s0, evolution.params_from_config(cfg))
+    s, m = jax.device_get((s, m))
+    np.testing.assert_array_equal(m["unstable"], [2, 0])
+    assert m["best"][0] == 0.0
+    assert np.all(np.isfinite(s.last_population))      # generation 2: no NaN elite or child
+    assert np.all(np.isfinite(s.population))
+    assert np.all(np.isfinite(m["best_genome"])) and np.all(np.isfinite(s.best_genome))
+    assert s.best_generation in (0, 1) and np.isfinite(s.best_fitness) and s.best_fitness >= 0
+    if s.best_generation == 0:
+        assert s.best_index >= 2
+    assert np.all(np.isfinite(s.carried_fitness)) and np.all(np.isfinite(s.last_fitness))
+
+
+def test_invalid_fitness_is_never_selected():
+    p = np.asarray(ga.selection_probabilities(jnp.array([-1.0, 0.0, jnp.nan, 0.0])))
+    np.testing.assert_allclose(p, [0, 0.5, 0, 0.5])
+    p = np.asarray(ga.selection_probabilities(jnp.array([-1.0, 2.0, jnp.inf, 6.0])))
+    np.testing.assert_allclose(p, [0, 0.25, 0, 0.75])
+    np.testing.assert_allclose(np.asarray(ga.selection_probabilities(-jnp.ones(4))), 0.25)
+
+
+# ---- configs: random invalid ones are refused naming the field, random valid ones accepted ----
+
+def _text_not_in(values):
+    return st.text(min_size=1, max_size=8).filter(lambda s: s not in values)
+
+
+_bad_int = st.one_of(st.integers(-10**6, 0), st.floats(0.5, 10), st.booleans(), st.text(max_size=3))
+_bad_nonneg = st.one_of(st.floats(-1e6, -1e-6), st.just(math.nan), st.just(math.inf), st.text(max_size=3))
+_bad_pos = st.one_of(st.floats(-1e6, 0.0), st.just(math.nan), st.just(-math.inf), st.none())
+INVALID = {
+    **{f: _bad_int for f in ("generations", "trials", "retrials", "chunk", "solver_iterations",
+                             "ls_iterations", "keep_checkpoints")},
+    "population": st.one_of(st.integers(-100, 1), st.floats(2.5, 40.5), st.booleans()),
+    "seed": st.one_of(st.integers(-10**6, -1), st.integers(2**31, 2**70), st.floats(0, 9)),
+    "checkpoint_every": st.one_of(st.integers(-10**6, -1), st.floats(0.5, 9)),
+    "elite_fraction": st.one_of(st.floats(1.0, 1e6), st.floats(-1e6, -1e-9), st.just(math.nan)),
+    "mutation_rate": st.one_of(st.floats(1.0 + 1e-9, 1e6), st.floats(-1e6, -1e-9), st.just(math.nan)),
+    **{f: _bad_nonneg for f in ("mutation_scale", "init_weight_scale", "init_output_scale",
+                                "perturb_angle", "perturb_velocity", "perturb_friction",
+                                "retrial_angle", "friction")},
+    **{f: _bad_pos for f in ("joint_strength", "max_joint_speed")},
+    "trial_seconds": st.one_of(_bad_pos, st.floats(1e-9, 0.0024)),   # under one 5 ms time step
+    "pitch": st.one_of(st.floats(0.4500001, 100), st.floats(-100, -0.4500001), st.just(math.inf)),
+    "init_period": st.one_of(st.tuples(st.floats(1.3, 3.9), st.floats(0.1, 1.2)).filter(lambda t: t[0] > t[1]),
+                             st.tuples(st.floats(-5, 0.0), st.floats(0.5, 1.0)), st.just((0.5,)),
+                             st.tuples(st.floats(0.01, 0.09), st.floats(0.5, 1.0))),
+    "period_bounds": st.tuples(st.floats(4.1, 9), st.floats(0.1, 4.0)),
+    "task": _text_not_in(("walk", "stand")),
+    "symmetry": _text_not_in(("two_networks", "single", "shared_outputs")),
+    "hidden": st.one_of(st.integers(-100, 0), st.floats(1.5, 4.5), st.just("4")),
+    "inputs": st.one_of(_text_not_in(tuple(INPUT_PRESETS)), st.just(()),
+                        st.tuples(st.sampled_from(sorted(INPUTS)), _text_not_in(tuple(INPUTS))),
+                        st.sampled_from(sorted(INPUTS)).map(lambda n: (n, n)), st.integers()),
+}
+
+
+def test_every_field_has_an_invalid_strategy():
+    assert set(INVALID) == {f.name for f in dataclasses.fields(Config)}
+
+
+@settings(max_examples=300, deadline=None)
+@given(data=st.data())
+def test_random_invalid_field_is_refused_naming_it(data):
+    field = data.draw(st.sampled_from(sorted(INVALID)), label="field")
+    value = data.draw(INVALID[field], label="value")
+    with pytest.raises(ConfigError, match=rf"Config\.{field}=.* is invalid: ") as e:
+        Config(**{field: value})
+    assert repr(value)[:20] in str(e.value)
+
+
+_input_tuples = st.lists(st.sampled_from(sorted(INPUTS)), min_size=1, max_size=6, unique=True).map(tuple)
+
+
+@settings(max_examples=150, deadline=None)
+@given(population=st.integers(2, 200), elite=st.floats(0, 0.5, exclude_max=True),
+       seconds=st.floats(0.005, 60), friction=st.floats(0, 5), pitch=st.floats(-0.45, 0.45),
+       strength=st.floats(1e-3, 50), inputs=st.one_of(st.sampled_from(sorted(INPUT_PRESETS)), _input_tuples),
+       hidden=st.one_of(st.none(), st.integers(1, 16)),
+       symmetry=st.sampled_from(["two_networks", "single", "shared_outputs"]),
+       task=st.sampled_from(["walk", "stand"]), trials=st.integers(1, 8), seed=st.integers(0, 2**31 - 1),
+       rate=st.floats(0, 1), every=st.integers(0, 100), period=st.floats(0.1, 4.0))
+def test_random_valid_configs_are_accepted(population, elite, seconds, friction, pitch, strength,
+                                           inputs, hidden, symmetry, task, trials, seed, rate,
+                                           every, period):
+    c = Config(population=population, elite_fraction=elite, trial_seconds=seconds,
+               friction=friction, pitch=pitch, joint_strength=strength, inputs=inputs,
+               hidden=hidden, symmetry=symmetry, task=task, trials=trials, seed=seed,
+               mutation_rate=rate, checkpoint_every=every, init_period=(period, period),
+               period_bounds=(0.1, 4.0))
+    assert c.num_elites < c.population and c.steps >= 1
+    assert c.genome_size == c.num_weights + 3 and c.num_weights > 0
+    assert Config.from_dict(json.loads(json.dumps(c.to_dict()))) == c
+
+
+# ---- results and genomes of the wrong layout -------------------------------------------------
+
+def test_results_of_the_wrong_layout_or_damaged_are_refused(tiny_result, tmp_path):
+    path = tiny_result.save(tmp_path / "r")
+    good = dict(np.load(path / "arrays.npz"))
+
+    def write_arrays(**changes):
+        with open(path / "arrays.npz", "wb") as f:
+            np.savez(f, **{**good, **changes})
+
+    write_arrays(best_population=good["best_population"][:, :-1])
+    with pytest.raises(ResultError, match=r"best_population has shape \(6, 66\).*needs \(6, 67\)"):
+        Result.load(path)
+    write_arrays(final_fitness=good["final_fitness"][:3])
+    with pytest.raises(ResultError, match="final_fitness"):
+        Result.load(path)
+    write_arrays(**{"history/best": good["history/best"][:2]})
+    with pytest.raises(ResultError, match="history columns differ in length"):
+        Result.load(path)
+    write_arrays(best_genome=np.full(67, np.nan, np.float32))
+    with pytest.raises(ResultError, match="NaN"):
+        Result.load(path)
+    tiny_result.save(path)
+    data = (path / "arrays.npz").read_bytes()
+    (path / "arrays.npz").write_bytes(data[: len(data) // 2])          # truncated
+    with pytest.raises(ResultError, match="cannot read"):
+        Result.load(path)
+    tiny_result.save(path)
+    (path / "config.json").write_text("[1, 2]")
+    with pytest.raises(ResultError, match="cannot read"):
+        Result.load(path)
+    tiny_result.save(path)
+    scalars = json.loads((path / "result.json").read_text())
+    del scalars["fragility"]
+    (path / "result.json").write_text(json.dumps(scalars))
+    with pytest.raises(ResultError, match="fragility"):
+        Result.load(path)
+    (path / "result.json").unlink()                      # a save cut short: result.json goes last
+    with pytest.raises(ResultError, match="result.json is missing"):
+        Result.load(path)
+    tiny_result.save(path)
+    assert Result.load(path).best_fitness == tiny_result.best_fitness
+    (tmp_path / "file").write_text("x")
+    with pytest.raises(ResultError, match="not a directory"):
+        tiny_result.save(tmp_path / "file")
+
+
+def test_genome_of_another_layout_is_refused():
+    g = np.zeros(TINY.genome_size, np.float32)
+    assert check_genome(TINY, g).shape == (67,)
+    with pytest.raises(ResultError, match=r"needs 183 floats \(180 weights for inputs='full'"):
+        check_genome(dataclasses.replace(TINY, inputs="full"), g)
+    with pytest.raises(ResultError, match="needs 67"):
+        check_genome(TINY, np.zeros((2, 67)))
+    with pytest.raises(ResultError, match="NaN"):
+        check_genome(TINY, np.full(67, np.inf))
+
+
+# ---- the command line: one line and status 2 ----------------------------------------------
+
+def _one_line_error(capsys, argv, *needles):
+    try:
+        rc = cli.main(argv)
+    except SystemExit as e:          # argparse's own errors
+        rc = e.code
+    err = capsys.readouterr().err.strip()
+    assert rc == 2, (argv, err)
+    assert "\n" not in err and "Traceback" not in err and err.startswith("mjx-quad"), err
+    for n in needles:
+        assert n in err, (argv, err)
+    return err
+
+
+def test_cli_bad_input_is_one_line_and_status_2(tmp_path, capsys):
+    run = tmp_path / "run"
+    with ckpt.Checkpoints(run) as store:     # a checkpointed TINY run, without evolving it
+        store.save(2, jax.device_get(evolution.init_state(TINY)), {}, TINY.to_dict())
+    (tmp_path / "file").write_text("x")
+    (tmp_path / "res").mkdir()
+    (tmp_path / "res" / "result.json").write_text("{")
+    cases = [
+        (["evolve", "--generations", "abc"], "--generations", "invalid int"),
+        (["evolve", "--nope"], "unrecognized arguments: --nope"),
+        (["evolve", "--population", "0"], "Config.population=0"),
+        (["evolve", "--set", "pitch=0.9"], "Config.pitch=0.9", "[-0.45, 0.45]"),
+        (["evolve", "--set", 'inputs=["bias","nose"]'], "Config.inputs", "nose"),
+        (["evolve", "--set", "task=run"], "Config.task='run'"),
+        (["evolve", "--set", "keep_checkpoints=0"], "keep_checkpoints"),
+        (["evolve", "--checkpoint-every", "-1"], "checkpoint_every"),
+        (["evolve", "--set", "seed=4294967296"], "Config.seed"),
+        (["evolve", "--set", "elite_fraction"], "FIELD=VALUE"),
+        (["evolve", "--resume", str(tmp_path / "nowhere")], "nowhere", "no readable checkpoint"),
+        (["evolve", "--resume", str(run), "--population", "8"], "population: checkpoint 6, given 8"),
+        (["evolve", "--resume", str(run), "--preset", "walk"], "trials: checkpoint 1, given 3"),
+        (["evolve", "-o", str(run)], "already holds a run", f"--resume {run}"),
+        (["evolve", "-o", str(tmp_path / "file")], "not a directory"),
+        (["show", str(tmp_path / "res")], "missing"),
+        (["show", str(run)], "config.json is missing"),
+    ]
+    for argv, *needles in cases:
+        _one_line_error(capsys, argv, *needles)
