@@ -1,0 +1,92 @@
+import json
+import os
+
+import numpy as np
+import pytest
+
+from mjx_quad import body, cli, render
+from mjx_quad.replay import replay
+
+from conftest import TINY
+
+PICTURES = ("footfall.png", "neural_traces.png", "fragility.png", "period_experiment.png",
+            "gene_drift.png", "fitness.png", "engines.png")
+
+
+@pytest.fixture(scope="module")
+def saved(tiny_result, tmp_path_factory):
+    return tiny_result.save(tmp_path_factory.mktemp("r") / "tiny")
+
+
+def test_frames_are_not_blank_and_follow_the_robot():
+    q, _ = body.start_pose("walk")
+    poses = np.stack([q, q, q])
+    poses[1, 0] += 0.5          # the robot moved forward; the tracking camera moves with it
+    poses[2, 7:15] = [1.2, -2.0, 1.2, -2.0, -1.2, 2.0, -1.2, 2.0]   # legs bent
+    f = render.frames(poses, every=1, width=160, height=120)
+    assert f.shape == (3, 120, 160, 3) and f.dtype == np.uint8
+    assert all(x.std() > 10 for x in f)                      # not a blank image
+    assert np.abs(f[0].astype(int) - f[2]).mean() > 1.0     # the pose shows
+    with pytest.raises(render.RenderError, match="at most"):
+        render.frames(poses, width=4000, height=100)
+
+
+def test_video_files(tmp_path):
+    import imageio.v3 as iio
+    traj = replay(TINY, np.zeros(TINY.genome_size))
+    f = render.frames(traj.qpos, every=20, width=160, height=120)
+    mp4 = render.write(f, tmp_path / "w.mp4", fps=10)
+    gif = render.write(f, tmp_path / "w.gif", fps=10)
+    assert iio.imread(gif, index=None).shape[0] == len(f) == 5
+    assert iio.imread(mp4, index=None).shape[0] == len(f)
+    with pytest.raises(render.RenderError, match="mp4 or .gif"):
+        render.write(f, tmp_path / "w.avi", fps=10)
+
+
+def test_cli_analyze_and_render(saved, capsys):
+    assert cli.main(["analyze", str(saved), "--retrials", "4"]) == 0
+    out = capsys.readouterr().out
+    assert "distance" in out and "gait" in out and "fitness" in out
+    for name in PICTURES:
+        assert (saved / "analysis" / name).stat().st_size > 5000, name
+    s = json.loads((saved / "analysis" / "summary.json").read_text())
+    assert set(s["engines"]) == {"native", "native_as_mjx", "mjx"}
+    assert s["gait"]["feet"] in ("walk", "amble", "trot", "pace", "bound", "pronk", "gallop",
+                                 "irregular", "stand", "none")
+    assert len(s["period_experiment"]["mean"]) == 9 and s["distance"] == pytest.approx(
+        s["speed"] * TINY.trial_seconds)
+    video = saved / "w.gif"
+    assert cli.main(["render", str(saved), "-o", str(video), "--seconds", "0.2",
+                     "--size", "160x120"]) == 0
+    assert video.stat().st_size > 1000
+
+
+def test_cli_errors(saved, tmp_path, capsys):
+    assert cli.main(["analyze", str(tmp_path)]) == 2
+    assert cli.main(["analyze", str(saved), "--engine", "ode", "--compare", ""]) == 2
+    assert cli.main(["render", str(saved), "--size", "big"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 3 and "engine" in err[1] and "--size" in err[2]
+
+
+def test_notebook_runs_on_a_tiny_result(saved):
+    nbformat = pytest.importorskip("nbformat")
+    from nbclient import NotebookClient
+    path = os.path.join(os.path.dirname(__file__), "..", "notebooks", "analysis.ipynb")
+    nb = nbformat.read(path, as_version=4)
+    env = {"MJX_QUAD_RESULT": str(saved), "MJX_QUAD_RETRIALS": "4",
+           "MJX_QUAD_COMPARE": "native,native_as_mjx"}
+    old = {k: os.environ.get(k) for k in env}
+    os.environ.update(env)
+    try:
+        NotebookClient(nb, timeout=300, kernel_name="python3",
+                       resources={"metadata": {"path": str(saved)}}).execute()
+    finally:
+        for k, v in old.items():
+            os.environ.pop(k) if v is None else os.environ.__setitem__(k, v)
+    text = "".join(o.get("text", "") for c in nb.cells if c.cell_type == "code"
+                   for o in c.get("outputs", []))
+    assert "gait" in text and "period x 2.000" in text
+    images = sum("image/png" in o.get("data", {}) for c in nb.cells if c.cell_type == "code"
+                 for o in c.get("outputs", []))
+    assert images == 7      # six pictures and the engine comparison
