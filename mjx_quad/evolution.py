@@ -163,20 +163,9 @@ def evolve(cfg: Config, *, progress: Callable[[str], None] | None = print, mj_mo
     # warnings go to `progress`, or with progress=None to `warnings.warn`
     report = progress if progress is not None else (lambda line: warnings.warn(line, stacklevel=3))
     info = progress if progress is not None else (lambda line: None)
-    store_dir = checkpoint_dir if checkpoint_dir is not None else resume
     t_start = time.perf_counter()
-    if resume is not None and not ckpt.has_checkpoints(resume):
-        raise ckpt.CheckpointError(f"{resume} holds no checkpoint to resume from (no finished "
-                                   f"step in {ckpt.checkpoint_root(resume)})")
     with contextlib.ExitStack() as stack:
-        store = None
-        if store_dir is not None:
-            same = resume is not None and Path(resume).resolve() == Path(store_dir).resolve()
-            if not same and ckpt.has_checkpoints(store_dir):
-                raise ckpt.CheckpointError(
-                    f"{store_dir} already holds checkpoints of a run; pass resume={str(store_dir)!r}"
-                    " to continue it, or choose another directory")
-            store = stack.enter_context(ckpt.Checkpoints(store_dir, keep=cfg.keep_checkpoints))
+        store = _open_store(cfg, checkpoint_dir, resume, stack)
         state, chunks, start = init_state(cfg), [], 0
         if resume is not None:
             state, chunks, start = _restore(cfg, resume, store, mx, report, info)
@@ -207,6 +196,23 @@ def evolve(cfg: Config, *, progress: Callable[[str], None] | None = print, mj_mo
     timing = {"wall_s": time.perf_counter() - t_start, "first_chunk_s": compile_s,
               "backend": jax.default_backend(), "resumed_from": start if resume else None}
     return build_result(cfg, jax.device_get(state), history, fragility, timing)
+
+
+def _open_store(cfg: Config, checkpoint_dir, resume, stack: contextlib.ExitStack):
+    """The checkpoint store evolve writes to (None without a directory), checked for a resume
+    that has nothing to resume and a fresh run that would mix with another run's checkpoints."""
+    if resume is not None and not ckpt.has_checkpoints(resume):
+        raise ckpt.CheckpointError(f"{resume} holds no checkpoint to resume from (no finished "
+                                   f"step in {ckpt.checkpoint_root(resume)})")
+    store_dir = checkpoint_dir if checkpoint_dir is not None else resume
+    if store_dir is None:
+        return None
+    same = resume is not None and Path(resume).resolve() == Path(store_dir).resolve()
+    if not same and ckpt.has_checkpoints(store_dir):
+        raise ckpt.CheckpointError(
+            f"{store_dir} already holds checkpoints of a run; pass resume={str(store_dir)!r} to "
+            "continue it, or choose another directory")
+    return stack.enter_context(ckpt.Checkpoints(store_dir, keep=cfg.keep_checkpoints))
 
 
 def _history(chunks: list[dict]) -> dict[str, np.ndarray]:

@@ -64,6 +64,8 @@ def _largest_file(path: Path) -> Path:
 
 # ---- the store on its own ------------------------------------------------------------------
 
+# orbax may leave an asyncio callback behind after a restore that failed on a damaged file
+@pytest.mark.filterwarnings("ignore::pytest.PytestUnraisableExceptionWarning")
 def test_store_keeps_last_steps_and_skips_damaged_ones(tmp_path):
     state = jax.device_get(init_state(TINY))
     cfg = TINY.to_dict()
