@@ -120,10 +120,13 @@ def _evolve(args) -> int:
         cfg = _config(args)
         out = Path(args.out or f"runs/{args.preset or DEFAULT_PRESET}-s{cfg.seed}-"
                                f"{time.strftime('%Y%m%d-%H%M%S')}")
-        if out.exists() and (not out.is_dir() or checkpoint.has_checkpoints(out)
-                             or (out / "result.json").exists()):
-            raise ConfigError(f"{out} already holds a run or is not a directory: continue it with "
-                              f"--resume {out}, or choose another -o")
+        if out.exists() and not out.is_dir():
+            raise ConfigError(f"-o {out} exists and is not a directory")
+        if checkpoint.has_checkpoints(out):
+            raise ConfigError(f"{out} already holds a run: continue it with --resume {out}, or "
+                              f"choose another -o")
+        if (out / "result.json").exists():
+            raise ConfigError(f"{out} already holds a result: choose another -o")
         what = f"preset {args.preset or DEFAULT_PRESET}"
     print(f"mjx-quad: {what}: population {cfg.population}, {cfg.generations} "
           f"generations, {cfg.trial_seconds:g} s trials x {cfg.trials}, inputs {cfg.inputs} "
