@@ -14,21 +14,26 @@
     foot    sphere  r 0.018 m at 0.09 m below the knee, 0.02 kg
     total   2.35 kg; hip height when standing straight 0.198 m (torso centre 0.218 m)
   Joint ranges: hip -1.6..1.6 rad, knee -2.4..2.4 rad (both ways, so legs can fold flat).
-  Actuators: velocity servos, kv = 10 N m s/rad (stiff, like ODE's velocity motors; the
-  implicitfast integrator keeps them stable at dt 5 ms); force range +-1.0 N m is the default joint
-  strength (mjx_quad overrides it per run through actuator_forcerange).
+  Actuators: velocity servos, kv = 4 N m s/rad on joints with 0.02 kg m^2 of armature (the servo's
+  reflected inertia): with dt 5 ms, dt kv / I ~ 0.9, so explicit Euler tracks a target velocity
+  within about one step, like ODE's velocity motors, and stays stable. (An implicit integrator
+  would let a stiffer kv through, but MJX's implicitfast keeps kv in the implicit step even when
+  the force is clamped, which slowed saturated joints about 5x against the C engine.) Force range
+  +-1.0 N m is the default joint strength (mjx_quad overrides it per run through actuator_forcerange).
   Contacts: only the floor touches the robot, through explicit pairs (feet, shins, torso, head);
   mjx_quad sets the floor friction through pair_friction (default 0.2, as in the paper) and the
   floor pitch by tilting gravity.
 -->
 <mujoco model="quadruped">
   <compiler angle="radian" autolimits="true"/>
-  <option timestep="0.005" iterations="4" ls_iterations="6" integrator="implicitfast"/>
+  <option timestep="0.005" iterations="4" ls_iterations="6" integrator="Euler">
+    <flag eulerdamp="disable"/>
+  </option>
 
   <default>
-    <joint type="hinge" axis="0 1 0" damping="0.05" armature="0.01"/>
+    <joint type="hinge" axis="0 1 0" damping="0.05" armature="0.02"/>
     <geom contype="0" conaffinity="0" density="0" rgba="0.85 0.85 0.8 1"/>
-    <velocity kv="10" forcelimited="true" forcerange="-1.0 1.0" ctrllimited="true" ctrlrange="-6 6"/>
+    <velocity kv="4" forcelimited="true" forcerange="-1.0 1.0" ctrllimited="true" ctrlrange="-6 6"/>
     <default class="hip"><joint range="-1.6 1.6"/></default>
     <default class="knee"><joint range="-2.4 2.4"/></default>
     <default class="thigh"><geom type="capsule" size="0.016" fromto="0 0 0 0 0 -0.09" mass="0.08" rgba="0.3 0.3 0.35 1"/></default>

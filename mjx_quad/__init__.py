@@ -15,10 +15,16 @@ if _os.environ.get("MJX_QUAD_DETERMINISTIC", "1") != "0":
         _os.environ["XLA_FLAGS"] = (_flags + " --xla_gpu_deterministic_ops=true").strip()
 
 # Off-screen rendering (mjx_quad.render) needs an OpenGL backend chosen before MuJoCo is
-# imported; without a display, default to EGL (set MUJOCO_GL=osmesa for software OSMesa).
+# imported; without a display, default to EGL when libEGL is installed (MuJoCo's import fails
+# if MUJOCO_GL names a library that is missing), else OSMesa when present.
 if (_os.name == "posix" and _os.uname().sysname == "Linux" and "MUJOCO_GL" not in _os.environ
         and not _os.environ.get("DISPLAY")):
-    _os.environ["MUJOCO_GL"] = "egl"
+    import ctypes.util as _cu
+
+    if _cu.find_library("EGL"):
+        _os.environ["MUJOCO_GL"] = "egl"
+    elif _cu.find_library("OSMesa"):
+        _os.environ["MUJOCO_GL"] = "osmesa"
 
 from mjx_quad.config import Config, ConfigError, preset  # noqa: E402
 from mjx_quad.evolution import evaluate, evolve, retrial  # noqa: E402

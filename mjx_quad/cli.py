@@ -44,6 +44,11 @@ def _parser() -> argparse.ArgumentParser:
     e.error = lambda message: _usage_error("evolve", message)
     s = sub.add_parser("show", help="print the summary of a result directory")
     s.add_argument("result")
+    w = sub.add_parser("sweep", help="run an experiment from a sweep file (sweeps/*.toml)")
+    w.add_argument("spec", help="sweep definition, e.g. sweeps/friction.toml")
+    w.add_argument("--tiny", action="store_true", help="the file's [tiny] version, for a CPU check")
+    w.add_argument("--max-runs", type=int, help="at most this many runs in one program")
+    w.add_argument("-o", "--out", default=None, help="sweep directory (default runs/sweep-<name>-<time>)")
     a = sub.add_parser("analyze", help="write the pictures and summary.json of a result directory")
     a.add_argument("result")
     a.add_argument("--engine", default="native", help="engine of the replays: native (default), "
@@ -151,6 +156,26 @@ def _show(args) -> int:
     return 0
 
 
+def _sweep(args) -> int:
+    from mjx_quad.sweep import sweep
+    from mjx_quad.sweep_figures import write_figures
+    from mjx_quad.sweep_spec import load_spec
+    spec = load_spec(args.spec, tiny=args.tiny)
+    out = Path(args.out or f"runs/sweep-{spec.name}{'-tiny' if args.tiny else ''}-"
+                           f"{time.strftime('%Y%m%d-%H%M%S')}")
+    print(f"mjx-quad sweep {spec.name}: grid {spec.grid}, {len(spec.seeds)} seeds, "
+          f"{spec.config.generations} generations -> {out}", flush=True)
+    sr = sweep(spec.config, spec.grid, spec.seeds, name=spec.name, max_runs=args.max_runs,
+               progress=lambda line: print(line, flush=True))
+    sr.save(out)
+    write_figures(sr, out)
+    for row in sr.point_stats():
+        print("  " + "  ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}"
+                               for k, v in row.items()))
+    print(f"wrote {out} ({sr.wall_s:.0f} s)")
+    return 0
+
+
 def _analysis_errors(fn):
     """Replay, render and analysis refuse bad values with ValueError: one line, exit 2."""
     def run(args) -> int:
@@ -200,7 +225,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.command is None:
         args = _parser().parse_args(["evolve", *(argv or [])])
     try:
-        return {"evolve": _evolve, "show": _show, "analyze": _analyze,
+        return {"evolve": _evolve, "show": _show, "sweep": _sweep, "analyze": _analyze,
                 "render": _render}[args.command](args)
     except (ConfigError, AssetError, ResultError, CheckpointError, OSError) as e:
         print(f"mjx-quad: error: {e}", file=sys.stderr)

@@ -153,7 +153,7 @@ PRESETS: dict[str, dict[str, Any]] = {
     "paper": {},
     # The default walk preset: each genome is scored on 3 perturbed trials, so what is selected
     # walks on most trajectories, not only on one lucky one.
-    "walk": {"trials": 3, "perturb_angle": 0.02, "perturb_velocity": 0.05},
+    "walk": {"trials": 4, "perturb_angle": 0.02, "perturb_velocity": 0.05},
     # The 13-input / 6-hidden network (180 weights) of the paper's first design.
     "full": {"inputs": "full"},
     # Standing from a folded pose with the two-network design.

@@ -238,3 +238,44 @@ def sweep(cfg: Config, grid: dict[str, Sequence[Any]] | None = None, seeds: Sequ
     return SweepResult(name=name, base=cfg, grid=dict(grid or {}), seeds=list(seeds),
                        points=points, point_of_run=point_of_run, results=results,
                        wall_s=time.perf_counter() - t0)
+
+
+def champions(results: Sequence[Result], k: int | None = None) -> list[dict]:
+    """The most robust walker of each run: among its best-scored genome and the `k` (default:
+    the elite count) fittest of its last generation, the one with the longest mean distance over
+    `retrials` perturbed re-trials (the winner's curse: the best *score* of noisy or chaotic
+    trials is often a lucky one). Returns per run the genome, its unperturbed distance and its
+    re-trial summary. All candidates of all runs are simulated in one batch."""
+    base = program_key(results[0].config)
+    k = base.num_elites if k is None else k
+    cands, cfgs, owner = [], [], []
+    for i, r in enumerate(results):
+        top = np.argsort(-r.final_fitness, kind="stable")[:k]
+        for g in [r.best_genome, *r.final_population[top]]:
+            cands.append(g)
+            cfgs.append(r.config)
+            owner.append(i)
+    cands = np.stack(cands).astype(np.float32)
+    frag = retrial_runs(base, cfgs, cands)
+    nominal = _nominal_program(base)(jnp.asarray(cands), stacked_params(cfgs).physics)
+    nominal = np.asarray(jax.device_get(nominal))
+    out = []
+    for i in range(len(results)):
+        idx = [j for j, o in enumerate(owner) if o == i]
+        j = max(idx, key=lambda j: frag[j]["mean"])
+        out.append({"genome": cands[j], "distance": float(nominal[j]), "retrial": frag[j],
+                    "candidate": idx.index(j)})
+    return out
+
+
+@functools.lru_cache(maxsize=8)
+def _nominal_program(base: Config) -> Callable:
+    """Unperturbed distance of each genome under its own physics."""
+    mx = evolution._default_model(base)
+
+    def run(genomes, phys):
+        def one(g, p):
+            return rollout.simulate(base, mx, p, g[None], rollout.no_perturbation(1)).distance[0]
+        return jax.vmap(one)(genomes, phys)
+
+    return jax.jit(run)
