@@ -142,3 +142,27 @@ def test_cli_sweep_tiny_writes_figures(tmp_path, capsys):
     assert (out / "final_fitness.png").stat().st_size > 10_000
     assert "friction=0.1" in capsys.readouterr().out
     assert len(SweepResult.load(out).results) == 4
+
+
+def test_sweeps_notebook_on_a_saved_sweep(four_runs, tmp_path):
+    nbformat = pytest.importorskip("nbformat")
+    from nbclient import NotebookClient
+    sr = SweepResult(name="friction", base=TINY, grid=GRID, seeds=SEEDS,
+                     points=[{"friction": 0.2}, {"friction": 0.5}], point_of_run=[0, 0, 1, 1],
+                     results=four_runs)
+    sr.save(tmp_path / "sw")
+    nb = nbformat.read(ROOT / "notebooks" / "sweeps.ipynb", as_version=4)
+    env = {"MJX_QUAD_SWEEP_DIR": str(tmp_path / "sw"), "MJX_QUAD_OUT": str(tmp_path / "figs")}
+    old = {k: os.environ.get(k) for k in env}
+    os.environ.update(env)
+    try:
+        NotebookClient(nb, timeout=300, kernel_name="python3",
+                       resources={"metadata": {"path": str(tmp_path)}}).execute()
+    finally:
+        for k, v in old.items():
+            os.environ.pop(k) if v is None else os.environ.__setitem__(k, v)
+    text = "".join(o.get("text", "") for c in nb.cells if c.cell_type == "code"
+                   for o in c.get("outputs", []))
+    assert "friction: 4 runs" in text and "fitness_ci95" in text
+    assert (tmp_path / "figs" / "final_fitness.png").stat().st_size > 10_000
+    assert (tmp_path / "figs" / "curves.png").is_file()
