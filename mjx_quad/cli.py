@@ -51,16 +51,15 @@ def _parser() -> argparse.ArgumentParser:
     w.add_argument("-o", "--out", default=None, help="sweep directory (default runs/sweep-<name>-<time>)")
     a = sub.add_parser("analyze", help="write the pictures and summary.json of a result directory")
     a.add_argument("result")
-    a.add_argument("--engine", default="native", help="engine of the replays: native (default), "
-                   "native_as_mjx or mjx")
-    a.add_argument("--compare", default="native,native_as_mjx,mjx",
+    a.add_argument("--engine", default="native", help="engine of the replays: native (default) or mjx")
+    a.add_argument("--compare", default="native,mjx",
                    help="engines compared over the same re-trials (comma list; '' for none)")
     a.add_argument("--retrials", type=int, default=32, help="re-trials of each comparison")
     a.add_argument("-o", "--out", default=None, help="picture directory (default RESULT/analysis)")
     r = sub.add_parser("render", help="write a video (MP4 or GIF) of the best genome walking")
     r.add_argument("result")
     r.add_argument("-o", "--out", default="walker.mp4", help="video file, .mp4 or .gif")
-    r.add_argument("--engine", default="native", help="native (default), native_as_mjx or mjx")
+    r.add_argument("--engine", default="native", help="native (default) or mjx")
     r.add_argument("--seconds", type=float, help="only the first S seconds of the trial")
     r.add_argument("--fps", type=float, default=25.0)
     r.add_argument("--size", default="320x240", help="WIDTHxHEIGHT, at most 640x480")

@@ -1,18 +1,14 @@
 """Replay one genome for one trial and record what happened, on the native C engine or on MJX
 (paper: "Evolution of Walking": the amble gait, the lag of Figure 4).
 
-All engines use the same MJCF (`body.load_mj_model`, solver settings from `body.configure`), the
+Both engines use the same MJCF (`body.load_mj_model`, solver settings from `body.configure`), the
 same physical parameters (`body.apply_physics_native` / `body.apply_physics`) and the same policy
 code (`policy.oscillator`, `sense`, `network_inputs`, `act`, jitted, in float32):
-  native         the C engine, `mujoco.mj_step` (float64)
-  mjx            `mjx.step` inside a `lax.scan`, as `rollout` runs it (float32)
-  native_as_mjx  the C engine (`mj_forward`: collisions, contact solver) with MJX's implicitfast
-                 velocity update. MJX keeps a velocity servo's kv in the implicit solve even when
-                 its force is clamped by forcerange; C drops clamped actuators from it (their
-                 force does not depend on velocity). This body's servos (kv 10, +-1 N m) are
-                 clamped almost always, so on MJX a saturated joint is damped about 5x harder
-                 per step than on C: the two engines are different physics for these walkers.
-                 With no contacts this engine matches MJX to float32 precision.
+  native  the C engine, `mujoco.mj_step` (float64)
+  mjx     `mjx.step` inside a `lax.scan`, as `rollout` runs it (float32)
+The body uses explicit Euler velocity servos (assets/quadruped.xml), which both engines integrate
+the same way: one step with every servo saturated gives the same joint velocities on both
+(tests/test_replay.py). They differ in float precision and in their contact solvers' rounding.
 
 Time convention: record i holds the state at t = i * TIMESTEP (before step i), the oscillator,
 network inputs and outputs computed from it, and the foot contacts of that state. A foot touches
@@ -37,7 +33,7 @@ from mujoco import mjx
 from mjx_quad import body, policy, rollout
 from mjx_quad.config import TIMESTEP
 
-ENGINES = ("native", "native_as_mjx", "mjx")
+ENGINES = ("native", "mjx")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -125,8 +121,8 @@ def replay(cfg, genome, engine: str = "native", perturb: rollout.Perturbation | 
     genome = _check_genome(cfg, genome)[None]
     phys = body.physics_from_config(cfg) if physics is None else physics
     pert = _batched(perturb, 1)
-    if engine != "mjx":
-        rec = _native(cfg, genome, pert, phys, record=True, as_mjx=engine == "native_as_mjx")
+    if engine == "native":
+        rec = _native(cfg, genome, pert, phys, record=True)
     else:
         rec = jax.device_get(_mjx_fn(cfg, True)(phys, jnp.asarray(genome), pert))
     rec = {k: np.asarray(v)[0] for k, v in rec.items()}
@@ -145,8 +141,8 @@ def distances(cfg, genome, pert: rollout.Perturbation, engine: str = "native",
     k = np.asarray(pert.friction_scale).reshape(-1).shape[0]
     pert = _batched(pert, k)
     genomes = np.broadcast_to(genome, (k, genome.shape[0]))
-    if engine != "mjx":
-        rec = _native(cfg, genomes, pert, phys, record=False, as_mjx=engine == "native_as_mjx")
+    if engine == "native":
+        rec = _native(cfg, genomes, pert, phys, record=False)
     else:
         rec = _mjx_final(cfg, np.ascontiguousarray(genomes), pert, phys)
     q, v = rec["final_qpos"], rec["final_qvel"]
@@ -212,34 +208,11 @@ def _touching(legs: _Legs, geom_xpos, geom_zz, xp=np):
     return foot, shin_low - legs.shin_radius <= 0.0
 
 
-def _implicit_diag(m: mujoco.MjModel) -> np.ndarray:
-    """(nv,) -dt * diag(qDeriv) as MJX computes it: servo kv on each driven dof (clamped or not)
-    plus joint damping. Velocity servos on hinges with gear 1 give a diagonal qDeriv."""
-    kv = np.zeros(m.nv)
-    dofs = m.jnt_dofadr[m.actuator_trnid[:, 0]]
-    np.add.at(kv, dofs, -m.actuator_biasprm[:, 2] * m.actuator_gear[:, 0] ** 2)
-    return m.opt.timestep * (kv + m.dof_damping)
-
-
-def _step_as_mjx(m: mujoco.MjModel, d: mujoco.MjData, implicit_diag: np.ndarray) -> None:
-    """One step: C forward dynamics, then `mjx._src.forward.implicit` and `_advance` in numpy."""
-    mujoco.mj_forward(m, d)
-    mass = np.zeros((m.nv, m.nv))
-    mujoco.mj_fullM(m, d, mass)
-    mass[np.diag_indices(m.nv)] += implicit_diag
-    qacc = np.linalg.solve(mass, d.qfrc_smooth + d.qfrc_constraint)
-    d.qacc_warmstart[:] = d.qacc
-    d.qvel[:] = d.qvel + m.opt.timestep * qacc
-    mujoco.mj_integratePos(m, d.qpos, d.qvel, m.opt.timestep)
-    d.time += m.opt.timestep
-
-
 def _native(cfg, genomes: np.ndarray, pert: rollout.Perturbation, phys: body.Physics,
-            record: bool, as_mjx: bool = False) -> dict[str, np.ndarray]:
+            record: bool) -> dict[str, np.ndarray]:
     """K native trials stepped in lockstep; the policy of all K is one jitted call a step."""
     k = genomes.shape[0]
     base = body.configure(body.load_mj_model(), cfg.solver_iterations, cfg.ls_iterations)
-    implicit_diag = _implicit_diag(base)
     models = [body.apply_physics_native(base, phys, float(s)) for s in pert.friction_scale]
     legs = _legs(base)
     qpos0, qvel0 = body.start_pose(cfg.task)
@@ -263,10 +236,7 @@ def _native(cfg, genomes: np.ndarray, pert: rollout.Perturbation, phys: body.Phy
                                              qvel.astype(np.float32), grav, fric, strength))
         for j, (m, d) in enumerate(zip(models, datas)):
             d.ctrl[:] = u[j]
-            if as_mjx:
-                _step_as_mjx(m, d, implicit_diag)
-            else:
-                mujoco.mj_step(m, d)
+            mujoco.mj_step(m, d)
         if record:
             # geom_xpos after mj_step are the kinematics of the state before it
             touch = [_touching(legs, d.geom_xpos, d.geom_xmat[:, 8]) for d in datas]

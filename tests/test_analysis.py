@@ -50,7 +50,7 @@ def test_cli_analyze_and_render(saved, capsys):
     for name in PICTURES:
         assert (saved / "analysis" / name).stat().st_size > 5000, name
     s = json.loads((saved / "analysis" / "summary.json").read_text())
-    assert set(s["engines"]) == {"native", "native_as_mjx", "mjx"}
+    assert set(s["engines"]) == {"native", "mjx"} and set(s["agree_with_mjx"]) == {"native"}
     assert s["gait"]["feet"] in ("walk", "amble", "trot", "pace", "bound", "pronk", "gallop",
                                  "irregular", "stand", "none")
     assert len(s["period_experiment"]["mean"]) == 9 and s["distance"] == pytest.approx(
@@ -75,7 +75,7 @@ def test_notebook_runs_on_a_tiny_result(saved):
     path = os.path.join(os.path.dirname(__file__), "..", "notebooks", "analysis.ipynb")
     nb = nbformat.read(path, as_version=4)
     env = {"MJX_QUAD_RESULT": str(saved), "MJX_QUAD_RETRIALS": "4",
-           "MJX_QUAD_COMPARE": "native,native_as_mjx"}
+           "MJX_QUAD_COMPARE": "native"}      # the kernel would compile MJX anew
     old = {k: os.environ.get(k) for k in env}
     os.environ.update(env)
     try:

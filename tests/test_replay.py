@@ -1,9 +1,9 @@
-import dataclasses
-
 import jax
 import jax.numpy as jnp
+import mujoco
 import numpy as np
 import pytest
+from mujoco import mjx
 
 from mjx_quad import analysis, body, evolution, policy, replay
 from mjx_quad.gait import classify
@@ -44,47 +44,63 @@ def test_mjx_replay_reproduces_rollout(tiny_result):
 def test_quiet_genome_stands_on_four_feet():
     g = np.zeros(TINY.genome_size, np.float32)
     g[TINY.num_weights] = 0.6
-    for engine in ("native", "native_as_mjx"):
+    for engine in replay.ENGINES:
         t = replay.replay(TINY, g, engine=engine)
         assert t.contacts[10:].all() and not t.shin_contacts.any(), engine
         assert abs(t.distance) < 5e-3 and classify(t.contacts, 0.005).name == "stand"
 
 
-def _saturating_genome(cfg, sign=1.0):
-    """Every network output pinned at +-1 from the bias input: all servos clamped."""
-    g = np.zeros(cfg.genome_size, np.float32)
-    h = cfg.hidden_size
-    for a, b in policy.weight_slices(cfg):
-        g[a.start:a.start + h] = 3.0                     # bias row of W_in
-        g[b] = sign * 3.0
-    g[cfg.num_weights] = 10.0                            # a slow oscillator
-    return g
+def _one_mjx_step(mx, qpos, qvel, ctrl):
+    return mjx.step(mx, mjx.make_data(mx).replace(qpos=qpos, qvel=qvel, ctrl=ctrl)).qvel
 
 
-def test_saturated_servo_damping_differs_between_c_and_mjx():
-    """MJX keeps a clamped velocity servo's kv in the implicit step; C drops it. After one step
-    with every servo saturated the C engine's joints move several times faster than MJX's, and
-    native_as_mjx reproduces MJX (shares the compiled replay of test_mjx_replay_...)."""
-    g = _saturating_genome(TINY)
-    v = {e: replay.replay(TINY, g, engine=e).qvel[1, 6:] for e in replay.ENGINES}
-    np.testing.assert_allclose(v["native_as_mjx"], v["mjx"], rtol=2e-3, atol=1e-5)
-    assert np.all(np.abs(v["native"]) > 3 * np.abs(v["mjx"])), v
-    m = body.load_mj_model()
-    assert np.all(-m.actuator_biasprm[:, 2] == 10.0)   # the kv this relies on
+def test_saturated_servos_move_alike_on_c_and_mjx():
+    """The body integrates its velocity servos with explicit Euler, so a clamped servo's kv
+    enters neither engine's step (MJX's implicitfast kept it, which slowed saturated joints about
+    5x against C). One step with every servo at full command, in the air and standing on the
+    floor (settled on C first), gives the same joint velocities on both engines."""
+    m = body.configure(body.load_mj_model(), TINY.solver_iterations, TINY.ls_iterations)
+    assert m.opt.integrator == mujoco.mjtIntegrator.mjINT_EULER
+    qpos, _ = body.start_pose("walk")
+    d = mujoco.MjData(m)
+    d.qpos[:] = qpos
+    for _ in range(200):                                  # settle on four feet
+        mujoco.mj_step(m, d)
+    assert d.ncon == 4
+    standing = (d.qpos.copy(), d.qvel.copy())
+    air = (qpos + np.r_[0, 0, 0.3, np.zeros(12)], np.zeros(m.nv))
+    full = m.actuator_ctrlrange[:, 1]
+    starts = [(q, v, sign * full) for q, v in (air, standing) for sign in (1, -1)]
+    v_c = []
+    for q, v, u in starts:
+        d = mujoco.MjData(m)
+        d.qpos[:], d.qvel[:], d.ctrl[:] = q, v, u
+        mujoco.mj_step(m, d)
+        assert np.all(np.abs(d.actuator_force) == m.actuator_forcerange[:, 1])   # saturated
+        v_c.append(d.qvel[6:].copy())
+    q, v, u = (jnp.asarray(np.stack(x), jnp.float32) for x in zip(*starts))
+    step = jax.jit(jax.vmap(_one_mjx_step, in_axes=(None, 0, 0, 0)))
+    v_mjx = np.asarray(step(mjx.put_model(m), q, v, u))[:, 6:]
+    np.testing.assert_allclose(v_mjx, np.stack(v_c), rtol=1e-3, atol=1e-6)
+    assert np.all(np.abs(v_mjx) > 0.1)
 
 
 def test_engines_agree_over_perturbed_retrials(tiny_result):
+    """C and MJX over the same 16 perturbed re-trials. Most trials track each other to a
+    millimetre, but contacts (float64 against float32, 4 solver iterations) let some drift
+    apart, so no per-trial bound holds: the means must agree within 3 standard errors of their
+    difference (`analysis.agree`; a false alarm in ~0.3 % of comparisons of equal engines)."""
     g = tiny_result.best_genome.copy()
     g[:TINY.num_weights] *= 4.0                     # a vigorous controller, so trials spread
     pert = analysis.perturbations(jax.random.PRNGKey(5), replay.MJX_BATCH, 0.1)
     s = {e: analysis.summarize(*replay.distances(TINY, g, pert, engine=e))
-         for e in ("native_as_mjx", "mjx")}
-    assert s["mjx"]["std"] > 1e-3 and s["native_as_mjx"]["std"] > 1e-3
+         for e in replay.ENGINES}
+    assert s["mjx"]["std"] > 1e-3 and s["native"]["std"] > 1e-3
     assert s["mjx"]["unstable"] == 0
-    assert analysis.agree(s["native_as_mjx"], s["mjx"]), s
+    assert analysis.agree(s["native"], s["mjx"]), s
     # the perturbations matter: the same trials, unperturbed, give one distance
     none = analysis.perturbations(jax.random.PRNGKey(5), 4, 0.0)
-    d, _ = replay.distances(TINY, g, none, engine="native_as_mjx")
+    d, _ = replay.distances(TINY, g, none, engine="native")
     assert np.ptp(d) == 0
 
 
