@@ -166,3 +166,21 @@ def test_sweeps_notebook_on_a_saved_sweep(four_runs, tmp_path):
     assert "friction: 4 runs" in text and "fitness_ci95" in text
     assert (tmp_path / "figs" / "final_fitness.png").stat().st_size > 10_000
     assert (tmp_path / "figs" / "curves.png").is_file()
+
+
+def test_memory_plan_splits_runs_before_running(four_runs, monkeypatch):
+    from mjx_quad import sweep as sweep_mod
+    key = next(k for k in sweep_mod._COMPILED if k[2] == 4)
+    need4 = sweep_mod._planned_bytes(sweep_mod._COMPILED[key])
+    if need4 is None:
+        pytest.skip("this backend reports no memory analysis")
+    # a device that holds a program of 2 runs but not one of 4: the sweep runs in groups of 2
+    monkeypatch.setattr(sweep_mod, "_device_limit", lambda d: int(0.7 * need4 / 0.85))
+    rs = evolve_runs(run_configs(TINY, SEEDS, GRID), progress=None)
+    assert [r.timing["runs_in_program"] for r in rs] == [2, 2, 2, 2]
+    for a, b in zip(rs, four_runs):
+        np.testing.assert_allclose(a.history["best"], b.history["best"], rtol=1e-4, atol=1e-7)
+    # a device too small for even one run: refused up front with the size that would be needed
+    monkeypatch.setattr(sweep_mod, "_device_limit", lambda d: 1000)
+    with pytest.raises(MemoryError, match="GiB"):
+        evolve_runs(run_configs(TINY, SEEDS, GRID), progress=None)
