@@ -11,7 +11,6 @@ re-reading XML, so one compiled program can `vmap` over them:
 
 from __future__ import annotations
 
-import dataclasses
 import os
 from pathlib import Path
 

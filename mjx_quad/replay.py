@@ -211,7 +211,6 @@ def _touching(legs: _Legs, geom_xpos, geom_zz, xp=np):
 def _native(cfg, genomes: np.ndarray, pert: rollout.Perturbation, phys: body.Physics,
             record: bool) -> dict[str, np.ndarray]:
     """K native trials stepped in lockstep; the policy of all K is one jitted call a step."""
-    k = genomes.shape[0]
     base = body.configure(body.load_mj_model(), cfg.solver_iterations, cfg.ls_iterations)
     models = [body.apply_physics_native(base, phys, float(s)) for s in pert.friction_scale]
     legs = _legs(base)

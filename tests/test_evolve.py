@@ -1,6 +1,3 @@
-import dataclasses
-import subprocess
-import sys
 
 import jax
 import numpy as np
@@ -8,7 +5,6 @@ import pytest
 
 from mjx_quad import Config, Result, ResultError, evaluate, evolve
 import mjx_quad.evolution as evolve_mod
-from mjx_quad import rollout
 
 from conftest import TINY, TINY_TRIALS
 
