@@ -15,6 +15,7 @@ value, recursively, so it names the differing field (`population`, `runs[3].seed
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import hashlib
 import signal
@@ -289,7 +290,8 @@ class Interrupted(KeyboardInterrupt):
 class StopOnSignal:
     """Context manager: while active (and `enabled`, in the main thread), the first SIGINT or
     SIGTERM only sets `requested`, so the loop can finish its chunk and checkpoint; a second
-    SIGINT raises KeyboardInterrupt at once. The previous handlers come back on exit."""
+    SIGINT raises KeyboardInterrupt at once (after a save in `protect`). The previous handlers
+    come back on exit."""
 
     SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
@@ -298,9 +300,26 @@ class StopOnSignal:
         self.requested = False
         self.signal_name = ""
         self._old: dict = {}
+        self._saving = False
+        self._abort = False
+
+    @contextlib.contextmanager
+    def protect(self):
+        """A block (a checkpoint save) that a second SIGINT does not cut short: it stops the run
+        when the block is done."""
+        self._saving = True
+        try:
+            yield
+        finally:
+            self._saving = False
+        if self._abort:
+            raise KeyboardInterrupt
 
     def _handle(self, signum, frame) -> None:
         if self.requested and signum == signal.SIGINT:
+            if self._saving:
+                self._abort = True
+                return
             raise KeyboardInterrupt
         self.requested = True
         self.signal_name = signal.Signals(signum).name

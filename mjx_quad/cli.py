@@ -136,8 +136,14 @@ def _evolve(args) -> int:
           f"generations, {cfg.trial_seconds:g} s trials x {cfg.trials}, inputs {cfg.inputs} "
           f"({cfg.num_weights} weights), seed {cfg.seed} -> {out}", flush=True)
     from mjx_quad.evolution import evolve
-    result = evolve(cfg, progress=lambda line: print(line, flush=True), checkpoint_dir=out,
-                    resume=args.resume)
+    try:
+        result = evolve(cfg, progress=lambda line: print(line, flush=True), checkpoint_dir=out,
+                        resume=args.resume)
+    except KeyboardInterrupt as e:
+        if isinstance(e, Interrupted) or not checkpoint.has_checkpoints(out):
+            raise
+        # stopped at once (a second Ctrl-C): the newest finished checkpoint is intact
+        raise Interrupted(checkpoint.list_steps(out)[-1], out, "SIGINT") from None
     result.save(out)
     print(f"wrote {out}  (best distance {result.history['best_distance'].max():.3f} m, "
           f"{result.timing['wall_s']:.0f} s)")
@@ -230,8 +236,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"mjx-quad: error: {e}", file=sys.stderr)
         return 2
     except Interrupted as e:
-        print(f"mjx-quad: {e.signal_name}: stopped after generation {e.step}; checkpoint saved. "
-              f"Resume with: mjx-quad evolve --resume {e.run_dir}", file=sys.stderr)
+        print(f"mjx-quad: {e.signal_name}: stopped; the newest checkpoint is of generation "
+              f"{e.step}. Resume with: mjx-quad evolve --resume {e.run_dir}", file=sys.stderr)
         return 128 + getattr(signal, e.signal_name, signal.SIGINT)
     except KeyboardInterrupt:
         print("mjx-quad: interrupted", file=sys.stderr)

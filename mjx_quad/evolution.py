@@ -184,7 +184,8 @@ def evolve(cfg: Config, *, progress: Callable[[str], None] | None = print, mj_mo
                 progress(progress_line(cfg, gen, metrics, rollout.robot_steps(cfg, length) / dt))
             done = c + 1 == n_chunks
             if store is not None and (done or stop.requested or (every and (c + 1) % every == 0)):
-                _save(cfg, store, gen, state, chunks, mx)
+                with stop.protect():
+                    _save(cfg, store, gen, state, chunks, mx)
             if stop.requested and not done:
                 raise ckpt.Interrupted(gen, store.run_dir, stop.signal_name)
     history = _history(chunks)

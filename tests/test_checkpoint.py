@@ -266,9 +266,9 @@ def test_sigint_stops_at_a_chunk_boundary_with_a_checkpoint(tmp_path, kill_refer
     assert proc.returncode == 130, (out, err)
     last = err.strip().splitlines()[-1]
     assert "Traceback" not in err
-    assert last.startswith("mjx-quad: SIGINT: stopped after generation")
+    assert last.startswith("mjx-quad: SIGINT: stopped; the newest checkpoint is of generation")
     assert f"mjx-quad evolve --resume {run}" in last
-    step = int(last.split("generation ")[1].split(";")[0])
+    step = int(last.split("generation ")[1].split(".")[0])
     assert step % 2 == 0 and ckpt.list_steps(run)[-1] == step
     assert out.strip().splitlines()[-1].startswith(f"gen {step:4d}/24")
     assert len(csv_rows(run)) == step
