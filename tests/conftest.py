@@ -26,3 +26,23 @@ def tiny_result():
 @pytest.fixture(scope="session")
 def tiny_trials_result():
     return evolve(TINY_TRIALS, progress=None)
+
+
+def run_notebook(name: str, env: dict, cwd) -> tuple[str, int]:
+    """Execute notebooks/<name> with extra environment variables; returns (text output, number
+    of PNG outputs)."""
+    nbformat = pytest.importorskip("nbformat")
+    from nbclient import NotebookClient
+    path = os.path.join(os.path.dirname(__file__), "..", "notebooks", name)
+    nb = nbformat.read(path, as_version=4)
+    old = {k: os.environ.get(k) for k in env}
+    os.environ.update(env)
+    try:
+        NotebookClient(nb, timeout=300, kernel_name="python3",
+                       resources={"metadata": {"path": str(cwd)}}).execute()
+    finally:
+        for k, v in old.items():
+            os.environ.pop(k) if v is None else os.environ.__setitem__(k, v)
+    outputs = [o for c in nb.cells if c.cell_type == "code" for o in c.get("outputs", [])]
+    text = "".join(o.get("text", "") for o in outputs)
+    return text, sum("image/png" in o.get("data", {}) for o in outputs)

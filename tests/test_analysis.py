@@ -1,5 +1,4 @@
 import json
-import os
 
 import numpy as np
 import pytest
@@ -7,7 +6,7 @@ import pytest
 from mjx_quad import body, cli, render
 from mjx_quad.replay import replay
 
-from conftest import TINY
+from conftest import TINY, run_notebook
 
 PICTURES = ("footfall.png", "neural_traces.png", "fragility.png", "period_experiment.png",
             "gene_drift.png", "fitness.png", "engines.png")
@@ -70,23 +69,8 @@ def test_cli_errors(saved, tmp_path, capsys):
 
 
 def test_notebook_runs_on_a_tiny_result(saved):
-    nbformat = pytest.importorskip("nbformat")
-    from nbclient import NotebookClient
-    path = os.path.join(os.path.dirname(__file__), "..", "notebooks", "analysis.ipynb")
-    nb = nbformat.read(path, as_version=4)
     env = {"MJX_QUAD_RESULT": str(saved), "MJX_QUAD_RETRIALS": "4",
            "MJX_QUAD_COMPARE": "native"}      # the kernel would compile MJX anew
-    old = {k: os.environ.get(k) for k in env}
-    os.environ.update(env)
-    try:
-        NotebookClient(nb, timeout=300, kernel_name="python3",
-                       resources={"metadata": {"path": str(saved)}}).execute()
-    finally:
-        for k, v in old.items():
-            os.environ.pop(k) if v is None else os.environ.__setitem__(k, v)
-    text = "".join(o.get("text", "") for c in nb.cells if c.cell_type == "code"
-                   for o in c.get("outputs", []))
+    text, images = run_notebook("analysis.ipynb", env, saved)
     assert "gait" in text and "period x 2.000" in text
-    images = sum("image/png" in o.get("data", {}) for c in nb.cells if c.cell_type == "code"
-                 for o in c.get("outputs", []))
     assert images == 7      # six pictures and the engine comparison

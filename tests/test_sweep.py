@@ -15,7 +15,7 @@ from mjx_quad.sweep import evolve_runs, run_configs, sweep
 from mjx_quad.sweep_result import SweepResult, mean_ci95, plateau_generation
 from mjx_quad.sweep_spec import load_spec
 
-from conftest import TINY
+from conftest import TINY, run_notebook
 
 ROOT = Path(__file__).resolve().parent.parent
 SEEDS = [3, 4]
@@ -145,24 +145,13 @@ def test_cli_sweep_tiny_writes_figures(tmp_path, capsys):
 
 
 def test_sweeps_notebook_on_a_saved_sweep(four_runs, tmp_path):
-    nbformat = pytest.importorskip("nbformat")
-    from nbclient import NotebookClient
     sr = SweepResult(name="friction", base=TINY, grid=GRID, seeds=SEEDS,
                      points=[{"friction": 0.2}, {"friction": 0.5}], point_of_run=[0, 0, 1, 1],
                      results=four_runs)
     sr.save(tmp_path / "sw")
-    nb = nbformat.read(ROOT / "notebooks" / "sweeps.ipynb", as_version=4)
     env = {"MJX_QUAD_SWEEP_DIR": str(tmp_path / "sw"), "MJX_QUAD_OUT": str(tmp_path / "figs")}
-    old = {k: os.environ.get(k) for k in env}
-    os.environ.update(env)
-    try:
-        NotebookClient(nb, timeout=300, kernel_name="python3",
-                       resources={"metadata": {"path": str(tmp_path)}}).execute()
-    finally:
-        for k, v in old.items():
-            os.environ.pop(k) if v is None else os.environ.__setitem__(k, v)
-    text = "".join(o.get("text", "") for c in nb.cells if c.cell_type == "code"
-                   for o in c.get("outputs", []))
+    text, images = run_notebook("sweeps.ipynb", env, tmp_path)
+    assert images == 2
     assert "friction: 4 runs" in text and "fitness_ci95" in text
     assert (tmp_path / "figs" / "final_fitness.png").stat().st_size > 10_000
     assert (tmp_path / "figs" / "curves.png").is_file()
