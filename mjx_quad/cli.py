@@ -48,7 +48,10 @@ def _parser() -> argparse.ArgumentParser:
     w.add_argument("spec", help="sweep definition, e.g. sweeps/friction.toml")
     w.add_argument("--tiny", action="store_true", help="the file's [tiny] version, for a CPU check")
     w.add_argument("--max-runs", type=int, help="at most this many runs in one program")
-    w.add_argument("-o", "--out", default=None, help="sweep directory (default runs/sweep-<name>-<time>)")
+    w.add_argument("-o", "--out", default=None, help="sweep directory, checkpoints included "
+                   "(default runs/sweep-<name>-<time>)")
+    w.add_argument("--resume", metavar="DIR", help="continue the sweep checkpointed in DIR "
+                   "(the same FILE, --tiny and --max-runs)")
     a = sub.add_parser("analyze", help="write the pictures and summary.json of a result directory")
     a.add_argument("result")
     a.add_argument("--engine", default="native", help="engine of the replays: native (default) or mjx")
@@ -162,16 +165,38 @@ def _show(args) -> int:
 
 
 def _sweep(args) -> int:
-    from mjx_quad.sweep import sweep
+    from mjx_quad.sweep import has_sweep_checkpoint, sweep
     from mjx_quad.sweep_figures import write_figures
     from mjx_quad.sweep_spec import load_spec
     spec = load_spec(args.spec, tiny=args.tiny)
-    out = Path(args.out or f"runs/sweep-{spec.name}{'-tiny' if args.tiny else ''}-"
-                           f"{time.strftime('%Y%m%d-%H%M%S')}")
+    if args.resume:
+        if args.out and Path(args.out).resolve() != Path(args.resume).resolve():
+            raise ConfigError("--resume DIR continues the sweep in DIR: leave -o out")
+        out = Path(args.resume)
+    else:
+        out = Path(args.out or f"runs/sweep-{spec.name}{'-tiny' if args.tiny else ''}-"
+                               f"{time.strftime('%Y%m%d-%H%M%S')}")
+        if out.exists() and not out.is_dir():
+            raise ConfigError(f"-o {out} exists and is not a directory")
+        if has_sweep_checkpoint(out):
+            raise ConfigError(f"{out} already holds a sweep: continue it with --resume {out}, "
+                              "or choose another -o")
     print(f"mjx-quad sweep {spec.name}: grid {spec.grid}, {len(spec.seeds)} seeds, "
           f"{spec.config.generations} generations -> {out}", flush=True)
-    sr = sweep(spec.config, spec.grid, spec.seeds, name=spec.name, max_runs=args.max_runs,
-               progress=lambda line: print(line, flush=True))
+    try:
+        sr = sweep(spec.config, spec.grid, spec.seeds, name=spec.name, max_runs=args.max_runs,
+                   progress=lambda line: print(line, flush=True), checkpoint_dir=out,
+                   resume=out if args.resume else None)
+    except KeyboardInterrupt as e:
+        if not isinstance(e, Interrupted) and not has_sweep_checkpoint(out):
+            raise
+        name = e.signal_name if isinstance(e, Interrupted) else "SIGINT"
+        what = str(e) if isinstance(e, Interrupted) else "SIGINT: stopped at once"
+        again = " ".join(["mjx-quad sweep", args.spec, *(["--tiny"] if args.tiny else []),
+                          *([f"--max-runs {args.max_runs}"] if args.max_runs else []),
+                          "--resume", str(out)])
+        print(f"mjx-quad: {what}. Resume with: {again}", file=sys.stderr)
+        return 128 + getattr(signal, name, signal.SIGINT)
     sr.save(out)
     write_figures(sr, out)
     for row in sr.point_stats():

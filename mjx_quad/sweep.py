@@ -12,14 +12,24 @@ Each run starts from `PRNGKey(seed)` exactly like `evolve` with that seed. On CP
 has been bit-identical to `evolve` alone (tested); where XLA compiles the batched program
 differently (other devices, other batch shapes) the chaotic fitness can drift apart, so tests and
 the README compare such cases in distribution (README "Determinism").
+
+With a `checkpoint_dir` a sweep is resumable: the stacked states and history of the group of runs
+in flight are checkpointed (`mjx_quad.checkpoint`) every `checkpoint_every` generations, finished
+groups are saved as Results, and `resume` continues from there, refusing another sweep. Layout:
+`<dir>/sweep-checkpoint.json` (the sweep), `<dir>/program-PP/runs.json` (its runs and grouping),
+`<dir>/program-PP/group-GGG/checkpoints/` and `.../group-GGG/results/NNNN/` (a finished group).
 """
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import functools
 import itertools
+import json
+import os
 import time
+from pathlib import Path
 from typing import Any, Callable, Sequence
 
 import jax
@@ -27,13 +37,15 @@ import jax.numpy as jnp
 import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
+from mjx_quad import checkpoint as ckpt
 from mjx_quad import evolution, rollout
-from mjx_quad.config import Config, ConfigError
+from mjx_quad.config import RESUME_FREE, Config, ConfigError
 from mjx_quad.result import Result
 
 # Config fields a grid may vary inside one program, and where they live in `evolution.Params`.
 ARRAY_FIELDS = ("friction", "pitch", "joint_strength", "mutation_scale", "mutation_rate")
 MEMORY_FRACTION = 0.85   # of the device's memory limit a program may plan to use
+SWEEP_MANIFEST = "sweep-checkpoint.json"   # in a sweep's checkpoint directory
 
 
 def grid_points(grid: dict[str, Sequence[Any]] | None) -> list[dict[str, Any]]:
@@ -118,12 +130,22 @@ def _pad(configs: list[Config], multiple: int) -> list[Config]:
 
 
 def evolve_runs(configs: Sequence[Config], progress: Callable[[str], None] | None = print,
-                devices: Sequence | None = None, max_runs: int | None = None) -> list[Result]:
+                devices: Sequence | None = None, max_runs: int | None = None, *,
+                checkpoint_dir: str | os.PathLike | None = None, resume: bool = False,
+                stop: ckpt.StopOnSignal | None = None) -> list[Result]:
     """Evolve every config (they may differ only in seed and `ARRAY_FIELDS`) in one program.
 
     Impure driver like `evolve`: chunks of generations run jitted; between chunks it prints
     progress. Runs are sharded over `devices` (default: all local devices) and processed in
     groups of at most `max_runs` (default: as many as the device memory holds).
+
+    With a `checkpoint_dir`, the stacked state and history of the group in flight are saved
+    every `checkpoint_every` generations (the first config's, rounded up to whole chunks) and a
+    finished group's Results under `group-GGG/results/`; a SIGINT or SIGTERM (or `stop`, the
+    caller's handler) stops at the end of a chunk, saves and raises `checkpoint.Interrupted`.
+    `resume=True` loads finished groups and continues the one in flight from its newest intact
+    checkpoint, refusing other runs or another grouping; the histories are those of the same
+    runs left alone (same devices, same grouping).
     """
     configs = list(configs)
     base = program_key(configs[0])
@@ -155,36 +177,135 @@ def evolve_runs(configs: Sequence[Config], progress: Callable[[str], None] | Non
         raise MemoryError(f"one program of {group} runs needs {planned / 2**30:.1f} GiB, more "
                           f"than {MEMORY_FRACTION:.0%} of the device's {limit / 2**30:.1f} GiB; "
                           "use a smaller population, trials or trial length")
+    root = None if checkpoint_dir is None else Path(checkpoint_dir)
+    if root is not None:
+        _check_runs(root, configs, group, resume)
+    n_chunks = base.generations // length
+    every = -(-configs[0].checkpoint_every // length) if configs[0].checkpoint_every else 0
+    say = progress or (lambda line: None)
     results: list[Result] = []
     t_start = time.perf_counter()
-    for g0 in range(0, len(configs), group):
-        chunk_cfgs = configs[g0:g0 + group]
-        padded = chunk_cfgs + [chunk_cfgs[-1]] * (group - len(chunk_cfgs))
-        states, params = prepare(padded)
-        metrics_list = []
-        for c in range(base.generations // length):
-            t0 = time.perf_counter()
-            states, metrics = compiled(states, params)
-            metrics = jax.device_get(metrics)
-            dt = time.perf_counter() - t0
-            metrics_list.append(metrics)
-            if progress is not None:
-                k = len(chunk_cfgs)
-                best = metrics["best_so_far"][:k, -1]
-                progress(f"gen {(c + 1) * length:4d}/{base.generations}  runs {g0 + 1}-{g0 + k} "
-                         f"of {len(configs)}  best-so-far max {best.max():.4f} mean "
-                         f"{best.mean():.4f}  mean fitness {metrics['mean'][:k, -1].mean():.4f}  "
-                         f"{group * rollout.robot_steps(base, length) / dt:,.0f} robot-steps/s")
-        history = {k: np.concatenate([m[k] for m in metrics_list], axis=1) for k in metrics_list[0]}
-        host = jax.device_get(states)
-        frag = retrial_runs(base, padded, np.asarray(host.best_genome))
-        timing = {"wall_s": time.perf_counter() - t_start, "backend": jax.default_backend(),
-                  "runs_in_program": group, "devices": nd}
-        for i, c in enumerate(chunk_cfgs):
-            s_i = jax.tree.map(lambda a: a[i], host)
-            h_i = {k: v[i] for k, v in history.items()}
-            results.append(evolution.build_result(c, s_i, h_i, frag[i], timing))
+    with contextlib.ExitStack() as stack:
+        if stop is None:
+            stop = stack.enter_context(ckpt.StopOnSignal(enabled=root is not None))
+        for g0 in range(0, len(configs), group):
+            chunk_cfgs = configs[g0:g0 + group]
+            k = len(chunk_cfgs)
+            where = f"runs {g0 + 1}-{g0 + k} of {len(configs)}"
+            gdir = None if root is None else root / f"group-{g0 // group:03d}"
+            done = None if gdir is None else _finished(gdir, g0, chunk_cfgs)
+            if done is not None:
+                say(f"{where}: finished before, loaded from {gdir / 'results'}")
+                results += done
+                continue
+            padded = chunk_cfgs + [chunk_cfgs[-1]] * (group - k)
+            states, params = prepare(padded)
+            metrics_list, start = [], 0
+            with contextlib.ExitStack() as gstack:
+                store = None if gdir is None else gstack.enter_context(
+                    ckpt.Checkpoints(gdir, keep=configs[0].keep_checkpoints))
+                meta = {"group": group, "runs": [c.to_dict() for c in padded]}
+                if store is not None and store.steps():
+                    states, metrics_list, start = _restore_group(store, base, states, meta,
+                                                                 sharding, say)
+                    say(f"{where}: resumed from generation {start}")
+                for c in range(start // length, n_chunks):
+                    t0 = time.perf_counter()
+                    states, metrics = compiled(states, params)
+                    metrics = jax.device_get(metrics)
+                    dt = time.perf_counter() - t0
+                    metrics_list.append(metrics)
+                    gen = (c + 1) * length
+                    if progress is not None:
+                        best = metrics["best_so_far"][:k, -1]
+                        progress(f"gen {gen:4d}/{base.generations}  {where}  best-so-far max "
+                                 f"{best.max():.4f} mean {best.mean():.4f}  mean fitness "
+                                 f"{metrics['mean'][:k, -1].mean():.4f}  "
+                                 f"{group * rollout.robot_steps(base, length) / dt:,.0f} "
+                                 "robot-steps/s")
+                    if store is None or c + 1 == n_chunks:
+                        continue   # a finished group is saved as Results below
+                    if stop.requested or (every and (c + 1) % every == 0):
+                        with stop.protect():
+                            store.save(gen, states, _group_history(metrics_list), meta,
+                                       extra={"model": _model_digest(base)})
+                    if stop.requested:
+                        raise ckpt.Interrupted(gen, root, stop.signal_name)
+            history = _group_history(metrics_list)
+            host = jax.device_get(states)
+            frag = retrial_runs(base, padded, np.asarray(host.best_genome))
+            timing = {"wall_s": time.perf_counter() - t_start, "backend": jax.default_backend(),
+                      "runs_in_program": group, "devices": nd,
+                      "resumed_from": start if start else None}
+            for i, c in enumerate(chunk_cfgs):
+                s_i = jax.tree.map(lambda a: a[i], host)
+                h_i = {key: v[i] for key, v in history.items()}
+                results.append(evolution.build_result(c, s_i, h_i, frag[i], timing))
+            if gdir is not None:
+                with stop.protect():
+                    for i, r in enumerate(results[g0:]):
+                        r.save(gdir / "results" / f"{g0 + i:04d}")
+            if stop.requested and g0 + group < len(configs):
+                raise ckpt.Interrupted(base.generations, root, stop.signal_name)
     return results
+
+
+def _group_history(metrics_list: list[dict]) -> dict[str, np.ndarray]:
+    """The chunks' metrics of a group, (runs, generations, ...) per column."""
+    return {k: np.concatenate([m[k] for m in metrics_list], axis=1) for k in metrics_list[0]}
+
+
+def _model_digest(base: Config) -> str:
+    return evolution._model_digest(evolution._default_model(base))
+
+
+def _write_json(path: Path, value: Any) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(json.dumps(ckpt.jsonable(value), indent=1))
+    os.replace(tmp, path)
+
+
+def _check_runs(root: Path, configs: list[Config], group: int, resume: bool) -> None:
+    """Record the runs and their grouping in `root/runs.json`, or check them against it."""
+    want = {"group": group, "runs": [c.to_dict() for c in configs]}
+    path = root / "runs.json"
+    if not path.is_file():
+        _write_json(path, want)
+        return
+    if not resume:
+        raise ckpt.CheckpointError(f"{root} already holds checkpoints of runs; pass resume=True "
+                                   "to continue them, or choose another directory")
+    diff = ckpt.config_diff(json.loads(path.read_text()), ckpt.jsonable(want), ignore=RESUME_FREE)
+    if diff:
+        raise ckpt.CheckpointError(
+            f"{root} holds checkpoints of other runs or another grouping: "
+            f"{ckpt._short('; '.join(diff))}; resume the same sweep on the same devices with the "
+            "same max_runs, or choose another directory")
+
+
+def _finished(gdir: Path, g0: int, configs: list[Config]) -> list[Result] | None:
+    """The saved Results of a finished group, or None if any is missing."""
+    dirs = [gdir / "results" / f"{g0 + i:04d}" for i in range(len(configs))]
+    if not all((d / "result.json").is_file() for d in dirs):
+        return None
+    # checkpoint_every and keep_checkpoints may differ on resume: the configs given win
+    return [dataclasses.replace(Result.load(d), config=c) for d, c in zip(dirs, configs)]
+
+
+def _restore_group(store, base: Config, states, meta: dict, sharding, say):
+    """The stacked states and history of a group from its newest intact checkpoint."""
+    template = jax.tree.map(lambda a: jax.ShapeDtypeStruct(a.shape, a.dtype), states)
+    r = store.restore(template, config=meta, ignore=RESUME_FREE)
+    for line in r.skipped:
+        say(f"warning: {line}")
+    path = store.root / str(r.step)
+    if r.extra.get("model") != _model_digest(base):
+        raise ckpt.CheckpointError(f"checkpoint {path} was saved with another body or solver "
+                                   "model than this sweep's")
+    if r.step % evolution.chunk_length(base) or np.any(np.asarray(r.state.generation) != r.step):
+        raise ckpt.CheckpointError(f"checkpoint {path} is not at a chunk boundary of this config")
+    return _shard(r.state, sharding), [r.history], r.step
 
 
 @functools.lru_cache(maxsize=8)
@@ -213,11 +334,17 @@ def retrial_runs(base: Config, configs: Sequence[Config], best: np.ndarray) -> l
 
 def sweep(cfg: Config, grid: dict[str, Sequence[Any]] | None = None, seeds: Sequence[int] = (0,),
           *, progress: Callable[[str], None] | None = print, devices=None,
-          max_runs: int | None = None, name: str = "sweep"):
+          max_runs: int | None = None, name: str = "sweep",
+          checkpoint_dir: str | os.PathLike | None = None,
+          resume: str | os.PathLike | None = None):
     """Evolve every (grid point, seed) of an experiment; returns a `SweepResult`.
 
     Points that differ only in `ARRAY_FIELDS` run in one vmapped program; other fields make
-    separate programs, run one after the other.
+    separate programs, run one after the other. With a `checkpoint_dir` every program is
+    checkpointed in `checkpoint_dir/program-PP` (see `evolve_runs`) and a SIGINT or SIGTERM stops
+    at the end of a chunk with `checkpoint.Interrupted`; `resume=DIR` continues the sweep
+    checkpointed in DIR (the same cfg, grid and seeds, or CheckpointError) without recomputing
+    finished groups, with the same per-run histories as the sweep left alone.
     """
     from mjx_quad.sweep_result import SweepResult
 
@@ -227,17 +354,56 @@ def sweep(cfg: Config, grid: dict[str, Sequence[Any]] | None = None, seeds: Sequ
     programs: dict[Config, list[int]] = {}
     for i, c in enumerate(configs):
         programs.setdefault(program_key(c), []).append(i)
+    if resume is not None and checkpoint_dir is not None and (
+            Path(resume).resolve() != Path(checkpoint_dir).resolve()):
+        raise ValueError("a sweep resumes in its own checkpoint directory: give resume only")
+    root = Path(resume if resume is not None else checkpoint_dir) if (
+        resume is not None or checkpoint_dir is not None) else None
+    if root is not None:
+        _check_sweep(root, cfg, grid, seeds, resume is not None)
     results: list[Result | None] = [None] * len(configs)
     t0 = time.perf_counter()
-    for p, idx in enumerate(programs.values()):
-        if progress is not None:
-            diff = {k: v for k, v in points[point_of_run[idx[0]]].items() if k not in ARRAY_FIELDS}
-            progress(f"program {p + 1}/{len(programs)} {diff or ''}: {len(idx)} runs")
-        for i, r in zip(idx, evolve_runs([configs[i] for i in idx], progress, devices, max_runs)):
-            results[i] = r
+    with ckpt.StopOnSignal(enabled=root is not None) as stop:
+        for p, idx in enumerate(programs.values()):
+            if progress is not None:
+                diff = {k: v for k, v in points[point_of_run[idx[0]]].items()
+                        if k not in ARRAY_FIELDS}
+                progress(f"program {p + 1}/{len(programs)} {diff or ''}: {len(idx)} runs")
+            rs = evolve_runs([configs[i] for i in idx], progress, devices, max_runs,
+                             checkpoint_dir=None if root is None else root / f"program-{p:02d}",
+                             resume=resume is not None, stop=stop)
+            for i, r in zip(idx, rs):
+                results[i] = r
+            if stop.requested and p + 1 < len(programs):
+                raise ckpt.Interrupted(configs[idx[0]].generations, root, stop.signal_name)
     return SweepResult(name=name, base=cfg, grid=dict(grid or {}), seeds=list(seeds),
                        points=points, point_of_run=point_of_run, results=results,
                        wall_s=time.perf_counter() - t0)
+
+
+def has_sweep_checkpoint(path: str | os.PathLike) -> bool:
+    return (Path(path) / SWEEP_MANIFEST).is_file()
+
+
+def _check_sweep(root: Path, cfg: Config, grid, seeds, resume: bool) -> None:
+    """Record the sweep in `root/sweep-checkpoint.json`, or check a resumed one against it."""
+    want = {"base": cfg.to_dict(), "grid": dict(grid or {}), "seeds": list(seeds)}
+    path = root / SWEEP_MANIFEST
+    if resume and not path.is_file():
+        raise ckpt.CheckpointError(f"{root} holds no sweep to resume ({SWEEP_MANIFEST} is "
+                                   "missing)")
+    if not resume:
+        if path.is_file():
+            raise ckpt.CheckpointError(f"{root} already holds checkpoints of a sweep; pass "
+                                       f"resume={str(root)!r} to continue it, or choose another "
+                                       "directory")
+        _write_json(path, want)
+        return
+    diff = ckpt.config_diff(json.loads(path.read_text()), ckpt.jsonable(want), ignore=RESUME_FREE)
+    if diff:
+        raise ckpt.CheckpointError(f"{root} holds checkpoints of another sweep: "
+                                   f"{ckpt._short('; '.join(diff))}; resume it with its own sweep "
+                                   "(file, --tiny), or choose another directory")
 
 
 def champions(results: Sequence[Result], k: int | None = None) -> list[dict]:
