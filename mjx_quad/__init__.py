@@ -26,6 +26,13 @@ if (_os.name == "posix" and _os.uname().sysname == "Linux" and "MUJOCO_GL" not i
     elif _cu.find_library("OSMesa"):
         _os.environ["MUJOCO_GL"] = "osmesa"
 
+import contextlib as _contextlib  # noqa: E402
+import io as _io  # noqa: E402
+
+# MJX prints "Failed to import warp" on import when its optional Warp backend is absent.
+with _contextlib.redirect_stdout(_io.StringIO()):
+    from mujoco import mjx as _mjx  # noqa: E402,F401
+
 from mjx_quad.config import Config, ConfigError, preset  # noqa: E402
 from mjx_quad.evolution import evaluate, evolve, retrial  # noqa: E402
 from mjx_quad.result import Result, ResultError  # noqa: E402
