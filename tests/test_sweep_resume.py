@@ -11,8 +11,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from mjx_quad import cli
 from mjx_quad import checkpoint as ckpt
+from mjx_quad import cli
 from mjx_quad.sweep import sweep
 
 from conftest import TINY
