@@ -3,8 +3,13 @@
 
 Method (after Hildebrand's gait diagrams): in the steady part of a trial (the first `skip` of it
 is dropped) each foot's touchdowns give its stride period and, against the front-left foot's
-strides, its phase (0..1, when in the front-left stride it touches down). Then, with a tolerance
-of `tol` (1/8 of a stride):
+strides, its phase (0..1, when in the front-left stride it touches down). Simulated contacts
+chatter (in one stance a foot leaves the floor many times for a few steps), so they are cleaned
+first at the scale of a stride, estimated from their autocorrelation (`stride_period`): gaps
+shorter than `merge_gap` of a stride are filled, then touches shorter than `min_stance` of it
+(stray taps in a swing) dropped, neither less than `min_contact_s`. (A tap in the middle of a
+swing shorter than about 2 * merge_gap of a stride still bridges it.) Duty is the cleaned
+stance's. Then, with a tolerance of `tol` (1/8 of a stride):
 
   both left/right pairs half a stride apart (symmetrical gaits), by the phase of RL to FL:
     ~0      pace    (left legs together, right legs together)
@@ -77,19 +82,33 @@ def _runs(x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return starts, lengths, x[starts]
 
 
-def debounce(contacts: np.ndarray, min_steps: int) -> np.ndarray:
-    """Remove contact blips and gaps shorter than `min_steps` records (a foot bouncing)."""
+def debounce(contacts: np.ndarray, min_steps: int, max_gap: int | None = None) -> np.ndarray:
+    """Fill gaps shorter than `max_gap` records (default `min_steps`: a foot bouncing), then
+    drop touches shorter than `min_steps` records."""
     c = np.array(contacts, bool)
-    if min_steps <= 1:
-        return c
     for j in range(c.shape[1]):
-        for value in (False, True):          # first fill short gaps, then drop short touches
+        for value, n_min in ((False, min_steps if max_gap is None else max_gap),
+                             (True, min_steps)):
             starts, lengths, vals = _runs(c[:, j])
             for s, n, v in zip(starts, lengths, vals):
                 inner = 0 < s and s + n < len(c)
-                if v == value and n < min_steps and inner:
+                if v == value and n < n_min and inner:
                     c[s:s + n, j] = not value
     return c
+
+
+def stride_period(contacts: np.ndarray, dt: float) -> float:
+    """Stride period (s) of (T, 4) contacts: the highest peak of the legs' summed contact
+    autocorrelations after it first drops below zero, within half the record; nan if none."""
+    x = np.asarray(contacts, float)
+    x = x - x.mean(axis=0)
+    n = len(x)
+    ac = sum(np.correlate(x[:, j], x[:, j], "full")[n - 1:n - 1 + n // 2] for j in range(4))
+    below = np.flatnonzero(ac < 0)
+    if len(below) == 0 or below[0] + 1 >= len(ac):
+        return np.nan
+    k = below[0] + int(np.argmax(ac[below[0]:]))
+    return k * dt if ac[k] > 0 else np.nan
 
 
 def _circ_dist(a: float, b: float) -> float:
@@ -106,12 +125,20 @@ def _relative_phase(td: np.ndarray, ref: np.ndarray) -> np.ndarray:
 
 
 def classify(contacts: np.ndarray, dt: float, skip: float = 0.25, tol: float = 0.125,
-             min_regularity: float = 0.8, min_contact_s: float = 0.02) -> Gait:
+             min_regularity: float = 0.8, min_contact_s: float = 0.02, merge_gap: float = 0.12,
+             min_stance: float = 0.1) -> Gait:
     """The gait of (T, 4) bool foot contacts sampled every `dt` seconds (see module doc)."""
     c = np.asarray(contacts, bool)
     if c.ndim != 2 or c.shape[1] != 4:
         raise ValueError(f"contacts must have shape (T, 4); got {c.shape}")
-    c = debounce(c[int(skip * len(c)):], int(round(min_contact_s / dt)))
+    c = c[int(skip * len(c)):]
+    n_min = round(min_contact_s / dt)
+    stride = stride_period(c, dt) / dt          # records; nan if nothing is periodic
+    if np.isfinite(stride):                     # chatter and stray taps, at a stride's scale
+        c = debounce(c, max(n_min, int(min_stance * stride)),
+                     max(n_min, int(merge_gap * stride)))
+    else:
+        c = debounce(c, n_min)
     duty = c.mean(axis=0) if len(c) else np.zeros(4)
     td = [np.flatnonzero(~c[:-1, j] & c[1:, j]) + 1 for j in range(4)]
     stepping = tuple(len(t) >= 3 for t in td)

@@ -1,3 +1,5 @@
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -40,6 +42,49 @@ def test_phases_are_recovered_under_jitter():
     g = classify(c ^ flip, DT)
     assert g.name == "walk"
     np.testing.assert_allclose(g.phase, PATTERNS["walk"], atol=0.02)
+
+
+def chatter(c: np.ndarray, seed: int = 0) -> np.ndarray:
+    """Simulated-contact noise: each stance broken by many 1-6 record gaps (5-30 ms), and a
+    stray 3-record tap in the middle of some swings."""
+    rng = np.random.default_rng(seed)
+    gaps = np.zeros_like(c)
+    for start in np.flatnonzero(rng.random(len(c)) < 0.06):
+        gaps[start:start + rng.integers(1, 7)] = rng.random(4) < 0.5
+    taps = np.zeros_like(c)
+    for j in range(4):
+        starts, lengths, vals = gait._runs(c[:, j])
+        for s, n in zip(starts[~vals], lengths[~vals]):
+            if rng.random() < 0.3:
+                taps[s + n // 2:s + n // 2 + 3, j] = True
+    return (c & ~gaps) | taps
+
+
+@pytest.mark.parametrize("name,duty", [("walk", 0.7), ("trot", 0.45), ("pace", 0.5),
+                                       ("bound", 0.35), ("pronk", 0.3), ("gallop", 0.3)])
+def test_chattering_contacts_classify_like_clean_ones(name, duty):
+    clean = synthetic_contacts(PATTERNS[name], duty=duty, period=0.6)
+    noisy = chatter(clean)
+    # the 20 ms debounce alone is defeated by the chatter
+    assert classify(noisy, DT, merge_gap=0, min_stance=0).name == "irregular"
+    assert gait.stride_period(noisy, DT) == pytest.approx(0.6, abs=2 * DT)
+    g = classify(noisy, DT)
+    assert g.name == classify(clean, DT).name == name, g.describe()
+    assert g.period == pytest.approx(0.6, abs=2 * DT)
+    np.testing.assert_allclose(g.phase, PATTERNS[name], atol=0.03)
+
+
+def test_example_walker_is_periodic():
+    """The evolved walker of examples/ (front feet in antiphase, rear legs stepping on their
+    shins, chattering contacts) walks with a clear ~0.7 s stride."""
+    from mjx_quad import Result, replay
+    r = Result.load(Path(__file__).parents[1] / "examples" / "walk-h100-seed3")
+    tr = replay.replay(r.config, r.best_genome, engine="native")
+    for contacts in (tr.contacts, tr.contacts | tr.shin_contacts):
+        g = classify(contacts, DT)
+        assert g.name not in ("irregular", "none"), g.describe()
+        assert 0.5 <= g.period <= 0.8, g.describe()
+        assert abs(g.phase[gait.FR] - 0.5) < 0.1, g.describe()     # front feet in antiphase
 
 
 def test_stand_none_and_irregular():
