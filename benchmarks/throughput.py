@@ -24,7 +24,7 @@ import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 from mujoco import mjx  # noqa: E402
 
-from mjx_quad import Config, body, ga, rollout, sweep  # noqa: E402
+from mjx_quad import Config, body, evolution, ga, rollout, sweep  # noqa: E402
 from mjx_quad.config import TIMESTEP  # noqa: E402
 
 
@@ -68,14 +68,16 @@ def full_rollout(cfg, batch, steps):
 
 
 def generations(cfg, batch, steps, gens=2):
+    """Whole GA generations (score, select, mutate) of batch // population runs in one program;
+    the jitted chunk alone, without the end-of-run re-trials."""
     runs = max(1, batch // cfg.population)
     c = dataclasses.replace(cfg, trial_seconds=steps * TIMESTEP, generations=gens, chunk=gens)
-    t0 = time.perf_counter()
-    results = sweep.evolve_runs(sweep.run_configs(c, range(runs)), progress=None)
-    first = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    sweep.evolve_runs(sweep.run_configs(c, range(runs)), progress=None)
-    return first, time.perf_counter() - t0, runs * cfg.population, len(results)
+    configs = sweep.run_configs(c, range(runs))
+    program = sweep._program(evolution._program_config(sweep.program_key(c)), gens)
+    states = jax.vmap(lambda k: evolution.init_state(c, k))(
+        jnp.stack([jax.random.PRNGKey(x.seed) for x in configs]))
+    first, t = timed(program, states, sweep.stacked_params(configs))
+    return first, t, runs * cfg.population, runs
 
 
 def native(cfg, batch, steps, threads):
@@ -123,6 +125,7 @@ def main():
         if "generations" not in a.skip:
             first, t, robots, _ = generations(cfg, b, a.steps)
             row["GA generations"] = robots * a.steps * 2 / t
+            row["GA / raw"] = row["GA generations"] / row["raw mjx.step"] if "raw mjx.step" in row else float("nan")
             row["first call (s)"] = first
         if "native" not in a.skip and b <= a.native_max:
             t = native(cfg, b, a.steps, threads)
