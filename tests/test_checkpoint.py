@@ -22,7 +22,7 @@ import jax
 import numpy as np
 import pytest
 
-from mjx_quad import Config, Result, evolve
+from mjx_quad import Result, evolve
 from mjx_quad import checkpoint as ckpt
 from mjx_quad.evolution import init_state
 
