@@ -75,3 +75,49 @@ def test_resume_of_another_sweep_is_refused(tmp_path, capsys):
     assert "holds checkpoints of another sweep" in capsys.readouterr().err
     assert cli.main(["sweep", spec, "--tiny", "-o", str(d)]) == 2
     assert f"continue it with --resume {d}" in capsys.readouterr().err
+
+
+KILL_SPEC = """name = "friction"
+preset = "paper"
+seeds = 2
+[config]
+population = 6
+elite_fraction = 0.34
+generations = 8
+chunk = 2
+trial_seconds = 0.5
+retrials = 2
+checkpoint_every = 2
+[grid]
+friction = [0.2, 0.5]
+"""
+
+
+def test_sigkilled_sweep_resumes_to_the_same_histories(tmp_path):
+    import subprocess
+    import sys
+    import time
+
+    from mjx_quad.sweep_spec import load_spec
+    spec_file = tmp_path / "friction.toml"
+    spec_file.write_text(KILL_SPEC)
+    d = tmp_path / "sw"
+    p = subprocess.Popen([sys.executable, "-m", "mjx_quad", "sweep", str(spec_file), "-o", str(d)],
+                         stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    group = d / "program-00" / "group-000"
+    deadline = time.time() + 300
+    while time.time() < deadline and p.poll() is None:
+        if group.is_dir() and ckpt.list_steps(group):
+            break
+        time.sleep(0.02)
+    p.kill()                                   # SIGKILL right after the first checkpoint
+    p.wait()
+    assert p.returncode == -signal.SIGKILL, p.stderr.read().decode()[-2000:]
+    assert not (d / "sweep.json").exists()     # it did not finish
+    spec = load_spec(spec_file)
+    resumed = sweep(spec.config, spec.grid, spec.seeds, progress=None, resume=d)
+    alone = sweep(spec.config, spec.grid, spec.seeds, progress=None)
+    for a, b in zip(alone.results, resumed.results):
+        for k, v in a.history.items():
+            np.testing.assert_array_equal(b.history[k], v, err_msg=k)
+        np.testing.assert_array_equal(b.best_genome, a.best_genome)
