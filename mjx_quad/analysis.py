@@ -19,7 +19,7 @@ from pathlib import Path
 import jax
 import numpy as np
 
-from mjx_quad import gait, plots, replay, rollout
+from mjx_quad import evolution, gait, plots, replay, rollout
 from mjx_quad.config import TIMESTEP
 
 PERIOD_FACTORS = tuple(float(f) for f in np.round(2.0 ** np.linspace(-1, 1, 9), 3))
@@ -61,7 +61,7 @@ def fragility(cfg, genome, engine: str = "native", n: int = 64, angle: float | N
     (joint angles and velocities N(0, angle)), the floor friction (x 1 + N(0, friction)), and
     the initial pose (joint angles N(0, pose) rad)."""
     angle = cfg.retrial_angle if angle is None else angle
-    key = jax.random.PRNGKey(cfg.seed + 7919) if key is None else key
+    key = evolution.retrial_key(cfg.seed) if key is None else key
     k1, k2, k3 = jax.random.split(key, 3)
     groups = {
         f"joints N(0, {angle:g}) rad, rad/s": perturbations(k1, n, angle),

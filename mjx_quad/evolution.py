@@ -377,13 +377,18 @@ def _retrial_for(cfg: Config, n: int, angle: float, mx=None):
     return run
 
 
+def retrial_key(seed: int):
+    """The PRNG key of a run's end-of-run re-trials (shared by `retrial`, sweeps and analysis)."""
+    return jax.random.PRNGKey(seed + 7919)
+
+
 def retrial(cfg: Config, genome, n: int | None = None, angle: float | None = None, key=None,
             mx=None) -> dict:
     """Fragility of one genome: its distance over `n` re-trials whose initial joint angles and
     velocities are perturbed by N(0, angle). Returns distances and their summary."""
     n = cfg.retrials if n is None else n
     angle = cfg.retrial_angle if angle is None else angle
-    key = jax.random.PRNGKey(cfg.seed + 7919) if key is None else key
+    key = retrial_key(cfg.seed) if key is None else key
     run = _cached_retrial(cfg, n, float(angle), mx)
     out = jax.device_get(run(jnp.asarray(genome, jnp.float32), body.physics_from_config(cfg), key))
     return summarize_distances(np.asarray(out.distance), np.asarray(out.unstable), angle)

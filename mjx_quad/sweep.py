@@ -124,11 +124,6 @@ def _shard(tree, sharding):
     return jax.tree.map(lambda a: jax.device_put(a, sharding), tree)
 
 
-def _pad(configs: list[Config], multiple: int) -> list[Config]:
-    extra = (-len(configs)) % multiple
-    return configs + [configs[-1]] * extra
-
-
 def evolve_runs(configs: Sequence[Config], progress: Callable[[str], None] | None = print,
                 devices: Sequence | None = None, max_runs: int | None = None, *,
                 checkpoint_dir: str | os.PathLike | None = None, resume: bool = False,
@@ -310,22 +305,15 @@ def _restore_group(store, base: Config, states, meta: dict, sharding, say):
 
 @functools.lru_cache(maxsize=8)
 def _retrial_program(base: Config) -> Callable:
-    n, angle = base.retrials, base.retrial_angle
-    mx = evolution._default_model(base)   # keyed by the program config inside
-
-    def run(genomes, phys, keys):
-        def one(g, p, k):
-            pert = rollout.sample_perturbation(k, n, angle, angle, 0.0)
-            return rollout.simulate(base, mx, p, jnp.broadcast_to(g, (n, g.shape[0])), pert)
-        return jax.vmap(one)(genomes, phys, keys)
-
-    return jax.jit(run)
+    """`evolution.retrial`'s compiled re-trials, vmapped over runs (genome, physics, key)."""
+    one = evolution._cached_retrial(base, base.retrials, float(base.retrial_angle))
+    return jax.jit(jax.vmap(one))
 
 
 def retrial_runs(base: Config, configs: Sequence[Config], best: np.ndarray) -> list[dict]:
     """Fragility of every run's best genome in one batch: `retrials` perturbed re-trials each,
     under that run's own physics, with the same keys `evolution.retrial` uses."""
-    keys = jnp.stack([jax.random.PRNGKey(c.seed + 7919) for c in configs])
+    keys = jnp.stack([evolution.retrial_key(c.seed) for c in configs])
     out = jax.device_get(_retrial_program(base)(jnp.asarray(best),
                                                 stacked_params(configs).physics, keys))
     return [evolution.summarize_distances(np.asarray(out.distance[i]), np.asarray(out.unstable[i]),
