@@ -53,7 +53,7 @@ def raw_step(cfg, batch, steps):
     def run(ds):
         def body_fn(d, _):
             return jax.vmap(mjx.step, in_axes=(None, 0))(mx, d.replace(ctrl=u)), None
-        return jax.lax.scan(body_fn, ds, None, length=steps)[0].qpos
+        return jax.lax.scan(body_fn, ds, None, length=steps, unroll=cfg.unroll)[0].qpos
 
     return timed(run, ds)
 
@@ -103,6 +103,8 @@ def main():
     ap.add_argument("--batches", type=int, nargs="+", default=[30, 240, 1024])
     ap.add_argument("--steps", type=int, default=200)
     ap.add_argument("--native-max", type=int, default=16384)
+    ap.add_argument("--ga-batches", type=int, nargs="*", help="measure GA generations only at "
+                    "these batches (default: all)")
     ap.add_argument("--skip", nargs="*", default=[], help="raw rollout generations native")
     ap.add_argument("--set", action="append", default=[], help="Config field=value")
     ap.add_argument("--record", action="store_true")
@@ -122,7 +124,7 @@ def main():
             c, t = full_rollout(cfg, b, a.steps)
             row["rollout"] = b * a.steps / t
             row["ms/step rollout"] = 1e3 * t / a.steps
-        if "generations" not in a.skip:
+        if "generations" not in a.skip and (a.ga_batches is None or b in a.ga_batches):
             first, t, robots, _ = generations(cfg, b, a.steps)
             row["GA generations"] = robots * a.steps * 2 / t
             row["GA / raw"] = row["GA generations"] / row["raw mjx.step"] if "raw mjx.step" in row else float("nan")
@@ -143,6 +145,7 @@ def main():
     det = "deterministic" if "xla_gpu_deterministic_ops=true" in os.environ.get("XLA_FLAGS", "") else "default"
     head = (f"## {datetime.date.today()} — {dev.device_kind} ({dev.platform}), throughput, "
             f"XLA GPU ops {det}, solver {cfg.solver_iterations}/{cfg.ls_iterations}, "
+            f"unroll {cfg.unroll}, "
             f"{a.steps} steps, robot-steps/s\n\nCommand: `python benchmarks/{Path(__file__).name} "
             f"{' '.join(sys.argv[1:])}`\n")
     print("\n" + head + "\n" + table)

@@ -1,7 +1,9 @@
-"""Walker quality over seeds: evolve a preset for N seeds in one vmapped program and print, per
-seed, the best walker's recorded distance and its distance over perturbed re-trials.
+"""Walker quality over seeds: evolve a preset for N seeds (times an optional grid of Config values)
+in one vmapped program and print, per run, the best walker's distance and its distance over
+perturbed re-trials, and per grid point how many seeds pass.
 
     python benchmarks/walkers.py --preset walk --seeds 8 --generations 100 [--out DIR]
+    python benchmarks/walkers.py --preset walk --grid mutation_scale=0.2,0.4 --set trials=1
 
 Criterion (core issue): a best walker covering >= 4 torso lengths (1.2 m) in 10 s, and >= 3 torso
 lengths (0.9 m) on average over 16 perturbed re-trials, on at least 7 of 8 seeds. The walker judged
@@ -15,12 +17,20 @@ import time
 from pathlib import Path
 
 import jax
+import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 from mjx_quad import preset  # noqa: E402
-from mjx_quad.sweep import champions, evolve_runs, run_configs  # noqa: E402
+from mjx_quad.sweep import champions, evolve_runs, grid_points, run_configs  # noqa: E402
 
 TORSO = 0.30
+
+
+def _value(v: str):
+    try:
+        return int(v)
+    except ValueError:
+        return float(v)
 
 
 def main() -> None:
@@ -28,31 +38,45 @@ def main() -> None:
     ap.add_argument("--preset", default="walk")
     ap.add_argument("--seeds", type=int, default=8)
     ap.add_argument("--generations", type=int, default=100)
-    ap.add_argument("--set", action="append", default=[])
-    ap.add_argument("--out")
+    ap.add_argument("--set", action="append", default=[], help="Config field=value")
+    ap.add_argument("--grid", action="append", default=[], help="Config field=v1,v2,...")
+    ap.add_argument("--out", help="save every run's Result under DIR")
+    ap.add_argument("--checkpoint", help="checkpoint directory (resumable with --resume)")
+    ap.add_argument("--resume", action="store_true")
     a = ap.parse_args()
-    over = {k: float(v) if "." in v else int(v) for k, v in (s.split("=") for s in a.set)}
+    over = {k: _value(v) for k, v in (s.split("=", 1) for s in a.set)}
+    grid = {k: [_value(x) for x in v.split(",")] for k, v in (g.split("=", 1) for g in a.grid)}
     cfg = preset(a.preset, generations=a.generations, **over)
+    configs = run_configs(cfg, range(a.seeds), grid)
     t0 = time.perf_counter()
-    results = evolve_runs(run_configs(cfg, range(a.seeds)))
+    results = evolve_runs(configs, checkpoint_dir=a.checkpoint, resume=a.resume)
     wall = time.perf_counter() - t0
-    print(f"\n{a.preset} preset {over}, {a.seeds} seeds x {a.generations} generations, "
-          f"device {jax.devices()[0].device_kind}, wall {wall:.0f} s")
     champs = champions(results)
-    print("| seed | best fitness | its re-trials mean +- std (m) | champion: distance (m) | "
-          "champion re-trials mean +- std (m) | min (m) | pass |")
-    print("|---|---|---|---|---|---|---|")
-    passed = 0
-    for r, c in zip(results, champs):
-        f, cf = r.fragility, c["retrial"]
-        ok = c["distance"] >= 4 * TORSO and cf["mean"] >= 3 * TORSO
-        passed += ok
-        print(f"| {r.config.seed} | {r.best_fitness:.3f} | {f['mean']:.3f} +- {f['std']:.3f} | "
-              f"{c['distance']:.3f} | {cf['mean']:.3f} +- {cf['std']:.3f} | {cf['min']:.3f} | "
-              f"{'yes' if ok else 'no'} |")
-        if a.out:
-            r.save(Path(a.out) / f"seed{r.config.seed}")
-    print(f"passed {passed}/{len(results)}")
+    print(f"\n{a.preset} preset {over} grid {grid}, {a.seeds} seeds x {a.generations} generations, "
+          f"{len(configs)} runs, device {jax.devices()[0].device_kind}, wall {wall:.0f} s")
+    for p_i, point in enumerate(grid_points(grid)):
+        runs = range(p_i * a.seeds, (p_i + 1) * a.seeds)
+        print(f"\n### {point or 'preset'}\n")
+        print("| seed | best fitness | its re-trials mean +- std (m) | champion: distance (m) | "
+              "champion re-trials mean +- std (m) | min (m) | pass |")
+        print("|---|---|---|---|---|---|---|")
+        passed = 0
+        for i in runs:
+            r, c = results[i], champs[i]
+            f, cf = r.fragility, c["retrial"]
+            ok = c["distance"] >= 4 * TORSO and cf["mean"] >= 3 * TORSO
+            passed += ok
+            print(f"| {r.config.seed} | {r.best_fitness:.3f} | {f['mean']:.3f} +- {f['std']:.3f} | "
+                  f"{c['distance']:.3f} | {cf['mean']:.3f} +- {cf['std']:.3f} | {cf['min']:.3f} | "
+                  f"{'yes' if ok else 'no'} |")
+            if a.out:
+                r.save(Path(a.out) / f"run{i:03d}-seed{r.config.seed}")
+        means = np.mean([results[i].history["mean"] for i in runs], axis=0)
+        marks = sorted({max(0, len(means) * q // 4 - 1) for q in (1, 2, 3, 4)})
+        print(f"\npassed {passed}/{len(runs)}; champion re-trial means: median "
+              f"{np.median([champs[i]['retrial']['mean'] for i in runs]):.3f} m; population mean "
+              "fitness over seeds at generations "
+              + ", ".join(f"{m + 1}: {means[m]:.3f}" for m in marks))
 
 
 if __name__ == "__main__":

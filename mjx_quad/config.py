@@ -63,6 +63,8 @@ class Config:
     joint_strength: float = 1.0          # actuator force limit (N m)
     solver_iterations: int = 4
     ls_iterations: int = 6
+    unroll: int = 1                      # time steps per iteration of the trial's lax.scan
+                                         # (an XLA speed knob; results may differ in rounding)
     # loop
     chunk: int = 10                      # generations per jitted call (progress granularity)
     checkpoint_every: int = 10           # generations between checkpoints (rounded up to whole
@@ -180,7 +182,7 @@ def _is_num(v: Any) -> bool:
 
 def _validate(c: Config) -> None:
     for name in ("population", "generations", "trials", "retrials", "chunk",
-                 "solver_iterations", "ls_iterations"):
+                 "solver_iterations", "ls_iterations", "unroll"):
         v = getattr(c, name)
         if not _is_int(v) or v < 1:
             _fail(name, v, "a positive integer")

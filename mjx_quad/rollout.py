@@ -83,7 +83,8 @@ def _trial(cfg, mx, phys, genome, pert_qpos, pert_qvel, friction_scale):
         height_sum = height_sum + jnp.where(i >= half, d.qpos[2], 0.0)
         return (d, height_sum), None
 
-    (d, height_sum), _ = jax.lax.scan(step, (d, jnp.float32(0)), jnp.arange(steps))
+    (d, height_sum), _ = jax.lax.scan(step, (d, jnp.float32(0)), jnp.arange(steps),
+                                         unroll=cfg.unroll)
     q = d.qpos
     unstable = ~(jnp.all(jnp.isfinite(q)) & jnp.all(jnp.isfinite(d.qvel))
                  & (jnp.abs(q[0]) < 50) & (jnp.abs(q[1]) < 50) & (q[2] > -1) & (q[2] < 5))
