@@ -80,7 +80,7 @@ _bad_nonneg = st.one_of(st.floats(-1e6, -1e-6), st.just(math.nan), st.just(math.
 _bad_pos = st.one_of(st.floats(-1e6, 0.0), st.just(math.nan), st.just(-math.inf), st.none())
 INVALID = {
     **{f: _bad_int for f in ("generations", "trials", "retrials", "chunk", "solver_iterations",
-                             "ls_iterations", "keep_checkpoints")},
+                             "ls_iterations", "keep_checkpoints", "unroll")},
     "population": st.one_of(st.integers(-100, 1), st.floats(2.5, 40.5), st.booleans()),
     "seed": st.one_of(st.integers(-10**6, -1), st.integers(2**31, 2**70), st.floats(0, 9)),
     "checkpoint_every": st.one_of(st.integers(-10**6, -1), st.floats(0.5, 9)),

@@ -27,6 +27,15 @@ def test_real_rollout_is_finite_and_moves(genomes):
     assert np.abs(d).max() > 1e-3          # the robots do move
 
 
+def test_unrolled_scan_simulates_the_same_trials(genomes):
+    """`unroll` is a speed knob: the same trials to float32 rounding, not another physics."""
+    run = lambda c: np.asarray(jax.jit(lambda g: rollout.simulate(
+        c, rollout.make_mjx_model(c), body.physics_from_config(c), g,
+        rollout.no_perturbation(g.shape[0])).distance)(jnp.asarray(genomes)))
+    short = dataclasses.replace(TINY, trial_seconds=0.2)
+    np.testing.assert_allclose(run(dataclasses.replace(short, unroll=4)), run(short), atol=1e-5)
+
+
 def test_evaluate_matches_fitness_definition(genomes):
     f = evaluate(TINY, genomes)
     assert f.shape == (6,) and np.all(f >= 0) and np.all(np.isfinite(f))
