@@ -320,7 +320,8 @@ def evaluate(cfg: Config, genomes, key=None, *, mj_model=None) -> np.ndarray:
 
 # Config fields that never enter a compiled generation, score or re-trial: the loop's, the
 # seed (it is in the state) and those that enter as `Params` arrays. Configs that differ only in
-# these share compiled programs.
+# these share compiled programs. (`sweep.program_key` is the finer key of which runs may be
+# stacked into one vmapped sweep program.)
 NOT_COMPILED = ("generations", "seed", "chunk", "checkpoint_every", "keep_checkpoints",
                 "retrials", "retrial_angle", "friction", "pitch", "joint_strength",
                 "mutation_rate", "mutation_scale", "init_weight_scale", "init_output_scale")

@@ -69,7 +69,10 @@ def run_configs(cfg: Config, seeds: Sequence[int], grid: dict[str, Sequence[Any]
 
 
 def program_key(cfg: Config) -> Config:
-    """The config with seed and array-valued fields reset: runs with equal keys share a program."""
+    """The config with seed and array-valued fields reset: runs with equal keys are stacked into
+    one vmapped program. It is finer than `evolution._program_config` (the key of the compiled
+    chunk cache, which also ignores the loop fields and the initial weight scales): stacked runs
+    must also agree on generations, chunking and initialisation, which the sweep driver shares."""
     return dataclasses.replace(cfg, seed=0, **{f: getattr(Config, f) for f in ARRAY_FIELDS})
 
 
