@@ -20,7 +20,7 @@ import jax
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
-from mjx_quad import preset  # noqa: E402
+from mjx_quad import Result, analysis, preset, replay  # noqa: E402
 from mjx_quad.sweep import champions, evolve_runs, grid_points, run_configs  # noqa: E402
 
 TORSO = 0.30
@@ -43,13 +43,21 @@ def main() -> None:
     ap.add_argument("--out", help="save every run's Result under DIR")
     ap.add_argument("--checkpoint", help="checkpoint directory (resumable with --resume)")
     ap.add_argument("--resume", action="store_true")
+    ap.add_argument("--load", help="judge the Results saved under DIR by --out instead of evolving")
+    ap.add_argument("--gait", action="store_true", help="replay each champion on the C engine "
+                    "and report its gait and how much of the time its feet are on the ground")
     a = ap.parse_args()
     over = {k: _value(v) for k, v in (s.split("=", 1) for s in a.set)}
     grid = {k: [_value(x) for x in v.split(",")] for k, v in (g.split("=", 1) for g in a.grid)}
     cfg = preset(a.preset, generations=a.generations, **over)
     configs = run_configs(cfg, range(a.seeds), grid)
     t0 = time.perf_counter()
-    results = evolve_runs(configs, checkpoint_dir=a.checkpoint, resume=a.resume)
+    if a.load:
+        results = [Result.load(d) for d in sorted(Path(a.load).iterdir()) if d.is_dir()]
+        if [r.config for r in results] != configs:
+            sys.exit(f"{a.load} does not hold the runs of these arguments")
+    else:
+        results = evolve_runs(configs, checkpoint_dir=a.checkpoint, resume=a.resume)
     wall = time.perf_counter() - t0
     champs = champions(results)
     print(f"\n{a.preset} preset {over} grid {grid}, {a.seeds} seeds x {a.generations} generations, "
@@ -58,8 +66,9 @@ def main() -> None:
         runs = range(p_i * a.seeds, (p_i + 1) * a.seeds)
         print(f"\n### {point or 'preset'}\n")
         print("| seed | best fitness | its re-trials mean +- std (m) | champion: distance (m) | "
-              "champion re-trials mean +- std (m) | min (m) | pass |")
-        print("|---|---|---|---|---|---|---|")
+              "champion re-trials mean +- std (m) | min (m) | pass |" + (" gait (feet; legs) | "
+              "time each foot is down |" if a.gait else ""))
+        print("|---|---|---|---|---|---|---|" + ("---|---|" if a.gait else ""))
         passed = 0
         for i in runs:
             r, c = results[i], champs[i]
@@ -68,7 +77,7 @@ def main() -> None:
             passed += ok
             print(f"| {r.config.seed} | {r.best_fitness:.3f} | {f['mean']:.3f} +- {f['std']:.3f} | "
                   f"{c['distance']:.3f} | {cf['mean']:.3f} +- {cf['std']:.3f} | {cf['min']:.3f} | "
-                  f"{'yes' if ok else 'no'} |")
+                  f"{'yes' if ok else 'no'} |" + (_gait(r.config, c["genome"]) if a.gait else ""))
             if a.out:
                 r.save(Path(a.out) / f"run{i:03d}-seed{r.config.seed}")
         means = np.mean([results[i].history["mean"] for i in runs], axis=0)
@@ -77,6 +86,14 @@ def main() -> None:
               f"{np.median([champs[i]['retrial']['mean'] for i in runs]):.3f} m; population mean "
               "fitness over seeds at generations "
               + ", ".join(f"{m + 1}: {means[m]:.3f}" for m in marks))
+
+
+def _gait(cfg, genome) -> str:
+    """The champion's unperturbed trial on the C engine: gait classes and per-foot duty."""
+    traj = replay.replay(cfg, genome, engine="native")
+    g = analysis.gait_of(traj)
+    duty = traj.contacts.mean(axis=0)
+    return f" {g['feet']}; {g['legs']} | {', '.join(f'{x:.2f}' for x in duty)} |"
 
 
 if __name__ == "__main__":
