@@ -153,9 +153,13 @@ TIMESTEP = 0.005  # the body's time step (assets/quadruped.xml); trials are coun
 PRESETS: dict[str, dict[str, Any]] = {
     # The paper as written: one unperturbed trial a genome, carried-forward elite scores.
     "paper": {},
-    # The default walk preset: each genome is scored on 3 perturbed trials, so what is selected
-    # walks on most trajectories, not only on one lucky one.
-    "walk": {"trials": 4, "perturb_angle": 0.02, "perturb_velocity": 0.05},
+    # The default walk preset: each genome's trial starts from a perturbed pose (elites are
+    # re-scored on fresh perturbations every generation), so a lucky trajectory does not stay
+    # on top, and mutation is stronger than the paper-neutral default. Measured against 4
+    # perturbed trials a genome at the default mutation: 6/8 seeds past the core issue's bar
+    # instead of 3/8, at a quarter of the compute (benchmarks/RESULTS.md).
+    "walk": {"perturb_angle": 0.02, "perturb_velocity": 0.05, "mutation_scale": 0.4,
+             "mutation_rate": 0.4},
     # The 13-input / 6-hidden network (180 weights) of the paper's first design.
     "full": {"inputs": "full"},
     # Standing from a folded pose with the two-network design.

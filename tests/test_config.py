@@ -59,7 +59,8 @@ def test_round_trip_dict():
 
 
 def test_presets_are_fresh_and_valid():
-    assert preset("walk").trials > 1 and preset("paper") == Config()
+    assert preset("walk").perturbed and preset("walk").rescore_elites
+    assert preset("paper") == Config() and not Config().perturbed
     with pytest.raises(ConfigError, match="preset"):
         preset("nope")
 
