@@ -236,7 +236,7 @@ def test_cli_bad_input_is_one_line_and_status_2(tmp_path, capsys):
         (["evolve", "--set", "elite_fraction"], "FIELD=VALUE"),
         (["evolve", "--resume", str(tmp_path / "nowhere")], "nowhere", "no readable checkpoint"),
         (["evolve", "--resume", str(run), "--population", "8"], "population: checkpoint 6, given 8"),
-        (["evolve", "--resume", str(run), "--preset", "walk"], "trials: checkpoint 1, given",
+        (["evolve", "--resume", str(run), "--preset", "walk"], "mutation_rate: checkpoint 0.2, given 0.4",
          "perturb_angle: checkpoint 0.0, given 0.02"),
         (["evolve", "-o", str(run)], "already holds a run", f"--resume {run}"),
         (["evolve", "-o", str(tmp_path / "file")], "not a directory"),
