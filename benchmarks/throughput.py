@@ -25,6 +25,7 @@ import numpy as np  # noqa: E402
 from mujoco import mjx  # noqa: E402
 
 from mjx_quad import Config, body, evolution, ga, rollout, sweep  # noqa: E402
+from mjx_quad.cli import _parse_value  # noqa: E402
 from mjx_quad.config import TIMESTEP  # noqa: E402
 
 
@@ -109,7 +110,7 @@ def main():
     ap.add_argument("--set", action="append", default=[], help="Config field=value")
     ap.add_argument("--record", action="store_true")
     a = ap.parse_args()
-    over = {k: (float(v) if "." in v else int(v)) for k, v in (s.split("=") for s in a.set)}
+    over = {k: _parse_value(v) for k, v in (s.split("=", 1) for s in a.set)}
     cfg = Config(**over)
     threads = os.cpu_count()
     dev = jax.devices()[0]

@@ -21,16 +21,10 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 from mjx_quad import Result, analysis, preset, replay  # noqa: E402
+from mjx_quad.cli import _parse_value  # noqa: E402
 from mjx_quad.sweep import champions, evolve_runs, grid_points, run_configs  # noqa: E402
 
 TORSO = 0.30
-
-
-def _value(v: str):
-    try:
-        return int(v)
-    except ValueError:
-        return float(v)
 
 
 def main() -> None:
@@ -47,8 +41,8 @@ def main() -> None:
     ap.add_argument("--gait", action="store_true", help="replay each champion on the C engine "
                     "and report its gait and how much of the time its feet are on the ground")
     a = ap.parse_args()
-    over = {k: _value(v) for k, v in (s.split("=", 1) for s in a.set)}
-    grid = {k: [_value(x) for x in v.split(",")] for k, v in (g.split("=", 1) for g in a.grid)}
+    over = {k: _parse_value(v) for k, v in (s.split("=", 1) for s in a.set)}
+    grid = {k: [_parse_value(x) for x in v.split(",")] for k, v in (g.split("=", 1) for g in a.grid)}
     cfg = preset(a.preset, generations=a.generations, **over)
     configs = run_configs(cfg, range(a.seeds), grid)
     t0 = time.perf_counter()
