@@ -7,8 +7,9 @@ perturbed re-trials, and per grid point how many seeds pass.
 
 Criterion (core issue): a best walker covering >= 4 torso lengths (1.2 m) in 10 s, and >= 3 torso
 lengths (0.9 m) on average over 16 perturbed re-trials, on at least 7 of 8 seeds. The walker judged
-is each run's champion (`sweep.champions`): the most robust, by re-trials, of the best-scored
-genome and the final elites; its distance is its unperturbed trial.
+is each run's champion (`sweep.champions`): of the best-scored genome and the final population
+(or its `--candidates` fittest), the one with the longest mean over 16 selection re-trials; it is
+then judged on 16 held-out re-trials, and its distance is its unperturbed trial.
 """
 
 import argparse
@@ -38,6 +39,8 @@ def main() -> None:
     ap.add_argument("--checkpoint", help="checkpoint directory (resumable with --resume)")
     ap.add_argument("--resume", action="store_true")
     ap.add_argument("--load", help="judge the Results saved under DIR by --out instead of evolving")
+    ap.add_argument("--candidates", type=int, help="judge only the best-scored genome and this "
+                    "many of the fittest of the last generation (default: all of it)")
     ap.add_argument("--gait", action="store_true", help="replay each champion on the C engine "
                     "and report its gait and how much of the time its feet are on the ground")
     a = ap.parse_args()
@@ -53,16 +56,16 @@ def main() -> None:
     else:
         results = evolve_runs(configs, checkpoint_dir=a.checkpoint, resume=a.resume)
     wall = time.perf_counter() - t0
-    champs = champions(results)
+    champs = champions(results, a.candidates)
     print(f"\n{a.preset} preset {over} grid {grid}, {a.seeds} seeds x {a.generations} generations, "
           f"{len(configs)} runs, device {jax.devices()[0].device_kind}, wall {wall:.0f} s")
     for p_i, point in enumerate(grid_points(grid)):
         runs = range(p_i * a.seeds, (p_i + 1) * a.seeds)
         print(f"\n### {point or 'preset'}\n")
         print("| seed | best fitness | its re-trials mean +- std (m) | champion: distance (m) | "
-              "champion re-trials mean +- std (m) | min (m) | pass |" + (" gait (feet; legs) | "
+              "champion re-trials mean +- std (m) | min (m) | chosen | pass |" + (" gait (feet; legs) | "
               "time each foot is down |" if a.gait else ""))
-        print("|---|---|---|---|---|---|---|" + ("---|---|" if a.gait else ""))
+        print("|---|---|---|---|---|---|---|---|" + ("---|---|" if a.gait else ""))
         passed = 0
         for i in runs:
             r, c = results[i], champs[i]
@@ -71,6 +74,7 @@ def main() -> None:
             passed += ok
             print(f"| {r.config.seed} | {r.best_fitness:.3f} | {f['mean']:.3f} +- {f['std']:.3f} | "
                   f"{c['distance']:.3f} | {cf['mean']:.3f} +- {cf['std']:.3f} | {cf['min']:.3f} | "
+                  f"{'best' if c['candidate'] == 0 else 'rank ' + str(c['candidate'])} | "
                   f"{'yes' if ok else 'no'} |" + (_gait(r.config, c["genome"]) if a.gait else ""))
             if a.out:
                 r.save(Path(a.out) / f"run{i:03d}-seed{r.config.seed}")

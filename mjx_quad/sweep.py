@@ -313,10 +313,13 @@ def _retrial_program(base: Config) -> Callable:
     return jax.jit(jax.vmap(one))
 
 
-def retrial_runs(base: Config, configs: Sequence[Config], best: np.ndarray) -> list[dict]:
+def retrial_runs(base: Config, configs: Sequence[Config], best: np.ndarray,
+                 keys: jax.Array | None = None) -> list[dict]:
     """Fragility of every run's best genome in one batch: `retrials` perturbed re-trials each,
-    under that run's own physics, with the same keys `evolution.retrial` uses."""
-    keys = jnp.stack([evolution.retrial_key(c.seed) for c in configs])
+    under that run's own physics, with the same keys `evolution.retrial` uses (or `keys`, one
+    per run)."""
+    if keys is None:
+        keys = jnp.stack([evolution.retrial_key(c.seed) for c in configs])
     out = jax.device_get(_retrial_program(base)(jnp.asarray(best),
                                                 stacked_params(configs).physics, keys))
     return [evolution.summarize_distances(np.asarray(out.distance[i]), np.asarray(out.unstable[i]),
@@ -398,13 +401,17 @@ def _check_sweep(root: Path, cfg: Config, grid, seeds, resume: bool) -> None:
 
 
 def champions(results: Sequence[Result], k: int | None = None) -> list[dict]:
-    """The most robust walker of each run: among its best-scored genome and the `k` (default:
-    the elite count) fittest of its last generation, the one with the longest mean distance over
-    `retrials` perturbed re-trials (the winner's curse: the best *score* of noisy or chaotic
-    trials is often a lucky one). Returns per run the genome, its unperturbed distance and its
-    re-trial summary. All candidates of all runs are simulated in one batch."""
+    """The most robust walker of each run, for judging runs whose scores are noisy or chaotic
+    (the winner's curse: the best *score* is often a lucky trajectory).
+
+    Candidates are the run's best-scored genome and the `k` (default: all) fittest of its last
+    generation. Each is re-tried `retrials` times on selection perturbations and the one with the
+    longest mean distance wins. The winner is then reported on held-out re-trials, the run's
+    standard ones (`evolution.retrial_key`, as in `Result.fragility`), so its reported mean is not
+    the maximum of noisy means. Returns per run the genome, its unperturbed distance, its
+    held-out re-trial summary, its selection summary and which candidate it was (0 = the
+    best-scored genome). All trials of all runs are simulated in a few batches."""
     base = program_key(results[0].config)
-    k = base.num_elites if k is None else k
     cands, cfgs, owner = [], [], []
     for i, r in enumerate(results):
         top = np.argsort(-r.final_fitness, kind="stable")[:k]
@@ -413,16 +420,19 @@ def champions(results: Sequence[Result], k: int | None = None) -> list[dict]:
             cfgs.append(r.config)
             owner.append(i)
     cands = np.stack(cands).astype(np.float32)
-    frag = retrial_runs(base, cfgs, cands)
-    nominal = _nominal_program(base)(jnp.asarray(cands), stacked_params(cfgs).physics)
-    nominal = np.asarray(jax.device_get(nominal))
-    out = []
+    select_keys = jnp.stack([jax.random.fold_in(evolution.retrial_key(c.seed), 1) for c in cfgs])
+    select = retrial_runs(base, cfgs, cands, select_keys)
+    picks = []
     for i in range(len(results)):
         idx = [j for j, o in enumerate(owner) if o == i]
-        j = max(idx, key=lambda j: frag[j]["mean"])
-        out.append({"genome": cands[j], "distance": float(nominal[j]), "retrial": frag[j],
-                    "candidate": idx.index(j)})
-    return out
+        picks.append(max(idx, key=lambda j: select[j]["mean"]))
+    run_cfgs = [r.config for r in results]
+    held_out = retrial_runs(base, run_cfgs, cands[picks])
+    nominal = _nominal_program(base)(jnp.asarray(cands[picks]), stacked_params(run_cfgs).physics)
+    nominal = np.asarray(jax.device_get(nominal))
+    return [{"genome": cands[j], "distance": float(nominal[i]), "retrial": held_out[i],
+             "selection": select[j], "candidate": j - owner.index(i)}
+            for i, j in enumerate(picks)]
 
 
 @functools.lru_cache(maxsize=8)

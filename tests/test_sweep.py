@@ -173,3 +173,24 @@ def test_memory_plan_splits_runs_before_running(four_runs, monkeypatch):
     monkeypatch.setattr(sweep_mod, "_device_limit", lambda d: 1000)
     with pytest.raises(MemoryError, match="GiB"):
         evolve_runs(run_configs(TINY, SEEDS, GRID), progress=None)
+
+
+def test_champions_choose_on_selection_trials_and_report_held_out_ones(four_runs):
+    from mjx_quad import evolution
+    from mjx_quad.sweep import champions
+    champs = champions(four_runs)
+    assert len(champs) == len(four_runs)
+    for r, c in zip(four_runs, champs):
+        cands = [r.best_genome, *r.final_population[np.argsort(-r.final_fitness, kind="stable")]]
+        assert 0 <= c["candidate"] < len(cands)
+        np.testing.assert_array_equal(c["genome"], np.asarray(cands[c["candidate"]], np.float32))
+        # reported on the run's standard re-trials: what `evolution.retrial` gives that genome
+        alone = evolution.retrial(r.config, c["genome"])
+        np.testing.assert_allclose(c["retrial"]["mean"], alone["mean"], rtol=1e-3, atol=1e-5)
+        assert np.isfinite(c["distance"]) and c["selection"]["mean"] >= -1.0
+    # with no final-generation candidates the champion is the best-scored genome, and its
+    # held-out re-trials are the ones stored in the Result
+    only_best = champions(four_runs, k=0)
+    for r, c in zip(four_runs, only_best):
+        assert c["candidate"] == 0
+        np.testing.assert_allclose(c["retrial"]["mean"], r.fragility["mean"], rtol=1e-3, atol=1e-5)
