@@ -24,7 +24,7 @@ import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 from mujoco import mjx  # noqa: E402
 
-from mjx_quad import Config, body, evolution, ga, rollout, sweep  # noqa: E402
+from mjx_quad import Config, body, ga, rollout, sweep  # noqa: E402
 from mjx_quad.cli import _parse_value  # noqa: E402
 from mjx_quad.config import TIMESTEP  # noqa: E402
 
@@ -74,10 +74,8 @@ def generations(cfg, batch, steps, gens=2):
     runs = max(1, batch // cfg.population)
     c = dataclasses.replace(cfg, trial_seconds=steps * TIMESTEP, generations=gens, chunk=gens)
     configs = sweep.run_configs(c, range(runs))
-    program = sweep._program(evolution._program_config(sweep.program_key(c)), gens)
-    states = jax.vmap(lambda k: evolution.init_state(c, k))(
-        jnp.stack([jax.random.PRNGKey(x.seed) for x in configs]))
-    first, t = timed(program, states, sweep.stacked_params(configs))
+    first, t = timed(sweep.program(configs, gens), sweep.initial_states(configs),
+                     sweep.stacked_params(configs))
     return first, t, runs * cfg.population, runs
 
 

@@ -13,6 +13,7 @@ then judged on 16 held-out re-trials, and its distance is its unperturbed trial.
 """
 
 import argparse
+import dataclasses
 import sys
 import time
 from pathlib import Path
@@ -41,6 +42,8 @@ def main() -> None:
     ap.add_argument("--load", help="judge the Results saved under DIR by --out instead of evolving")
     ap.add_argument("--candidates", type=int, help="judge only the best-scored genome and this "
                     "many of the fittest of the last generation (default: all of it)")
+    ap.add_argument("--judge-set", action="append", default=[], help="judge the champions under "
+                    "this Config field=value instead of the run's (e.g. the untuned solver)")
     ap.add_argument("--gait", action="store_true", help="replay each champion on the C engine "
                     "and report its gait and how much of the time its feet are on the ground")
     a = ap.parse_args()
@@ -56,9 +59,14 @@ def main() -> None:
     else:
         results = evolve_runs(configs, checkpoint_dir=a.checkpoint, resume=a.resume)
     wall = time.perf_counter() - t0
+    judge = {k: _parse_value(v) for k, v in (s.split("=", 1) for s in a.judge_set)}
+    evolved = results
+    if judge:
+        results = [dataclasses.replace(r, config=dataclasses.replace(r.config, **judge))
+                   for r in results]
     champs = champions(results, a.candidates)
     print(f"\n{a.preset} preset {over} grid {grid}, {a.seeds} seeds x {a.generations} generations, "
-          f"{len(configs)} runs, device {jax.devices()[0].device_kind}, wall {wall:.0f} s")
+          f"{len(configs)} runs, judged under {judge or 'the run config'}, device {jax.devices()[0].device_kind}, wall {wall:.0f} s")
     for p_i, point in enumerate(grid_points(grid)):
         runs = range(p_i * a.seeds, (p_i + 1) * a.seeds)
         print(f"\n### {point or 'preset'}\n")
@@ -77,7 +85,7 @@ def main() -> None:
                   f"{'best' if c['candidate'] == 0 else 'rank ' + str(c['candidate'])} | "
                   f"{'yes' if ok else 'no'} |" + (_gait(r.config, c["genome"]) if a.gait else ""))
             if a.out:
-                r.save(Path(a.out) / f"run{i:03d}-seed{r.config.seed}")
+                evolved[i].save(Path(a.out) / f"run{i:03d}-seed{r.config.seed}")
         means = np.mean([results[i].history["mean"] for i in runs], axis=0)
         marks = sorted({max(0, len(means) * q // 4 - 1) for q in (1, 2, 3, 4)})
         print(f"\npassed {passed}/{len(runs)}; champion re-trial means: median "

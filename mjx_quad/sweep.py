@@ -81,6 +81,20 @@ def stacked_params(configs: Sequence[Config]) -> evolution.Params:
     return jax.tree.map(lambda *xs: jnp.stack(xs), *ps)
 
 
+def initial_states(configs: Sequence[Config]) -> evolution.GAState:
+    """The stacked generation-0 GA states of these runs, each seeded by its own seed."""
+    base = program_key(configs[0])
+    return jax.vmap(lambda k: evolution.init_state(base, k))(
+        jnp.stack([jax.random.PRNGKey(c.seed) for c in configs]))
+
+
+def program(configs: Sequence[Config], length: int) -> Callable:
+    """The jitted `(states, params) -> (states, metrics)` that advances these runs (stacked, as
+    from `initial_states` and `stacked_params`) by `length` generations: the program
+    `evolve_runs` runs, for benchmarks and custom drivers."""
+    return _program(evolution._program_config(program_key(configs[0])), length)
+
+
 @functools.lru_cache(maxsize=8)
 def _program(base: Config, length: int) -> Callable:
     """Jitted `(states, params) -> (states, metrics)`: `length` generations of every run."""
@@ -158,9 +172,7 @@ def evolve_runs(configs: Sequence[Config], progress: Callable[[str], None] | Non
     length = evolution.chunk_length(base)
 
     def prepare(group):
-        states = jax.vmap(lambda k: evolution.init_state(base, k))(
-            jnp.stack([jax.random.PRNGKey(c.seed) for c in group]))
-        return _shard(states, sharding), _shard(stacked_params(group), sharding)
+        return _shard(initial_states(group), sharding), _shard(stacked_params(group), sharding)
 
     group = min(len(configs), max_runs or len(configs))
     group = max(nd, -(-group // nd) * nd)
