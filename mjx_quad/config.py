@@ -155,9 +155,9 @@ PRESETS: dict[str, dict[str, Any]] = {
     "paper": {},
     # The default walk preset: each genome's trial starts from a perturbed pose (elites are
     # re-scored on fresh perturbations every generation), so a lucky trajectory does not stay
-    # on top, and mutation is stronger than the paper-neutral default. Measured against 4
-    # perturbed trials a genome at the default mutation: 6/8 seeds past the core issue's bar
-    # instead of 3/8, at a quarter of the compute (benchmarks/RESULTS.md).
+    # on top, and mutation is stronger than the paper-neutral default. On an H100, 7/8 seeds
+    # past the core issue's bar (6/8 on CPU), against 3/8 for 4 perturbed trials a genome at
+    # the default mutation, at a quarter of the compute (benchmarks/RESULTS.md).
     "walk": {"perturb_angle": 0.02, "perturb_velocity": 0.05, "mutation_scale": 0.4,
              "mutation_rate": 0.4},
     # The 13-input / 6-hidden network (180 weights) of the paper's first design.
