@@ -4,6 +4,7 @@ perturbed re-trials, and per grid point how many seeds pass.
 
     python benchmarks/walkers.py --preset walk --seeds 8 --generations 100 [--out DIR]
     python benchmarks/walkers.py --preset walk --grid mutation_scale=0.2,0.4 --set trials=1
+    python benchmarks/walkers.py --preset walk --load DIR --judge-set ls_iterations=6 --gait --engines
 
 Criterion (core issue): a best walker covering >= 4 torso lengths (1.2 m) in 10 s, and >= 3 torso
 lengths (0.9 m) on average over 16 perturbed re-trials, on at least 7 of 8 seeds. The walker judged
@@ -46,6 +47,8 @@ def main() -> None:
                     "this Config field=value instead of the run's (e.g. the untuned solver)")
     ap.add_argument("--gait", action="store_true", help="replay each champion on the C engine "
                     "and report its gait and how much of the time its feet are on the ground")
+    ap.add_argument("--engines", action="store_true", help="compare each champion's mean "
+                    "distance on MJX and on the C engine over the same 32 perturbed re-trials")
     a = ap.parse_args()
     over = {k: _parse_value(v) for k, v in (s.split("=", 1) for s in a.set)}
     grid = {k: [_parse_value(x) for x in v.split(",")] for k, v in (g.split("=", 1) for g in a.grid)}
@@ -59,8 +62,10 @@ def main() -> None:
     else:
         results = evolve_runs(configs, checkpoint_dir=a.checkpoint, resume=a.resume)
     wall = time.perf_counter() - t0
+    if a.out and not a.load:
+        for i, r in enumerate(results):
+            r.save(Path(a.out) / f"run{i:03d}-seed{r.config.seed}")
     judge = {k: _parse_value(v) for k, v in (s.split("=", 1) for s in a.judge_set)}
-    evolved = results
     if judge:
         results = [dataclasses.replace(r, config=dataclasses.replace(r.config, **judge))
                    for r in results]
@@ -70,10 +75,11 @@ def main() -> None:
     for p_i, point in enumerate(grid_points(grid)):
         runs = range(p_i * a.seeds, (p_i + 1) * a.seeds)
         print(f"\n### {point or 'preset'}\n")
-        print("| seed | best fitness | its re-trials mean +- std (m) | champion: distance (m) | "
-              "champion re-trials mean +- std (m) | min (m) | chosen | pass |" + (" gait (feet; legs) | "
-              "time each foot is down |" if a.gait else ""))
-        print("|---|---|---|---|---|---|---|---|" + ("---|---|" if a.gait else ""))
+        extra = [h for on, h in ((a.gait, GAIT_COLUMNS), (a.engines, ENGINE_COLUMNS)) if on]
+        heads = ["seed", "best fitness", "its re-trials mean +- std (m)", "champion: distance (m)",
+                 "champion re-trials mean +- std (m)", "min (m)", "chosen", "pass"]
+        heads += [h for cols in extra for h in cols]
+        print("| " + " | ".join(heads) + " |\n|" + "---|" * len(heads))
         passed = 0
         for i in runs:
             r, c = results[i], champs[i]
@@ -83,15 +89,26 @@ def main() -> None:
             print(f"| {r.config.seed} | {r.best_fitness:.3f} | {f['mean']:.3f} +- {f['std']:.3f} | "
                   f"{c['distance']:.3f} | {cf['mean']:.3f} +- {cf['std']:.3f} | {cf['min']:.3f} | "
                   f"{'best' if c['candidate'] == 0 else 'rank ' + str(c['candidate'])} | "
-                  f"{'yes' if ok else 'no'} |" + (_gait(r.config, c["genome"]) if a.gait else ""))
-            if a.out:
-                evolved[i].save(Path(a.out) / f"run{i:03d}-seed{r.config.seed}")
+                  f"{'yes' if ok else 'no'} |" + (_gait(r.config, c["genome"]) if a.gait else "")
+                  + (_engines(r.config, c["genome"]) if a.engines else ""))
         means = np.mean([results[i].history["mean"] for i in runs], axis=0)
         marks = sorted({max(0, len(means) * q // 4 - 1) for q in (1, 2, 3, 4)})
         print(f"\npassed {passed}/{len(runs)}; champion re-trial means: median "
               f"{np.median([champs[i]['retrial']['mean'] for i in runs]):.3f} m; population mean "
               "fitness over seeds at generations "
               + ", ".join(f"{m + 1}: {means[m]:.3f}" for m in marks))
+
+
+GAIT_COLUMNS = ("gait (feet; legs)", "time each foot is down")
+ENGINE_COLUMNS = ("MJX / native, 32 re-trials (m)", "engines agree")
+
+
+def _engines(cfg, genome) -> str:
+    """Mean distance on both engines over the same re-trials; agreement within 3 standard
+    errors of the difference (`analysis.agree`)."""
+    e = analysis.engine_comparison(cfg, genome, engines=("mjx", "native"))
+    return (f" {e['mjx']['mean']:.3f} / {e['native']['mean']:.3f} | "
+            f"{'yes' if analysis.agree(e['mjx'], e['native']) else 'no'} |")
 
 
 def _gait(cfg, genome) -> str:
