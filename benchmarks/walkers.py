@@ -70,6 +70,13 @@ def main() -> None:
         results = [dataclasses.replace(r, config=dataclasses.replace(r.config, **judge))
                    for r in results]
     champs = champions(results, a.candidates)
+    if a.out:
+        np.savez(Path(a.out) / ("champions" + "".join(f"-{k}={v}" for k, v in judge.items())
+                                + ".npz"),
+                 genome=np.stack([c["genome"] for c in champs]),
+                 distance=np.array([c["distance"] for c in champs]),
+                 retrial_mean=np.array([c["retrial"]["mean"] for c in champs]),
+                 candidate=np.array([c["candidate"] for c in champs]))
     print(f"\n{a.preset} preset {over} grid {grid}, {a.seeds} seeds x {a.generations} generations, "
           f"{len(configs)} runs, judged under {judge or 'the run config'}, device {jax.devices()[0].device_kind}, wall {wall:.0f} s")
     for p_i, point in enumerate(grid_points(grid)):
