@@ -71,6 +71,7 @@ def main() -> None:
                    for r in results]
     champs = champions(results, a.candidates)
     if a.out:
+        Path(a.out).mkdir(parents=True, exist_ok=True)
         np.savez(Path(a.out) / ("champions" + "".join(f"-{k}={v}" for k, v in judge.items())
                                 + ".npz"),
                  genome=np.stack([c["genome"] for c in champs]),
