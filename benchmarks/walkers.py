@@ -107,7 +107,8 @@ def main() -> None:
               + ", ".join(f"{m + 1}: {means[m]:.3f}" for m in marks))
 
 
-GAIT_COLUMNS = ("gait (feet; legs)", "time each foot is down")
+GAIT_COLUMNS = ("gait (feet; legs)", "time each foot is down", "torso height mean (m)",
+                "time belly within 1 cm")
 ENGINE_COLUMNS = ("MJX / native, 32 re-trials (m)", "engines agree")
 
 
@@ -120,11 +121,15 @@ def _engines(cfg, genome) -> str:
 
 
 def _gait(cfg, genome) -> str:
-    """The champion's unperturbed trial on the C engine: gait classes and per-foot duty."""
+    """The champion's unperturbed trial on the C engine: gait classes, per-foot duty, and how
+    low the torso is carried (its centre below 0.05 m puts the 0.08 m tall box's belly within
+    1 cm of a level floor)."""
     traj = replay.replay(cfg, genome, engine="native")
     g = analysis.gait_of(traj)
     duty = traj.contacts.mean(axis=0)
-    return f" {g['feet']}; {g['legs']} | {', '.join(f'{x:.2f}' for x in duty)} |"
+    z = traj.qpos[:, 2]
+    return (f" {g['feet']}; {g['legs']} | {', '.join(f'{x:.2f}' for x in duty)} | "
+            f"{z.mean():.3f} | {np.mean(z < 0.05):.2f} |")
 
 
 if __name__ == "__main__":
