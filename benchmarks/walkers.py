@@ -37,7 +37,7 @@ def main() -> None:
     ap.add_argument("--generations", type=int, default=100)
     ap.add_argument("--set", action="append", default=[], help="Config field=value")
     ap.add_argument("--grid", action="append", default=[], help="Config field=v1,v2,...")
-    ap.add_argument("--out", help="save every run's Result under DIR")
+    ap.add_argument("--out", help="save every run's Result, and the champions, under DIR")
     ap.add_argument("--checkpoint", help="checkpoint directory (resumable with --resume)")
     ap.add_argument("--resume", action="store_true")
     ap.add_argument("--load", help="judge the Results saved under DIR by --out instead of evolving")
