@@ -18,7 +18,7 @@ import jax
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
-from mjx_quad import Result, replay, rollout  # noqa: E402
+from mjx_quad import Result, analysis, replay  # noqa: E402
 
 
 def main() -> None:
@@ -31,8 +31,7 @@ def main() -> None:
     ap.add_argument("--angle", type=float, default=0.01, help="re-trial perturbation (rad, rad/s)")
     a = ap.parse_args()
     r = Result.load(a.result)
-    pert = jax.device_get(rollout.sample_perturbation(jax.random.PRNGKey(1), a.trials, a.angle,
-                                                      a.angle, 0.0))
+    pert = analysis.perturbations(jax.random.PRNGKey(1), a.trials, a.angle)
     silent = np.zeros_like(r.best_genome)
     print(f"walker {a.result} (recorded best fitness {r.best_fitness:.3f}), {a.trials} re-trials "
           f"perturbed by N(0, {a.angle}), device {jax.devices()[0].device_kind}\n")

@@ -424,27 +424,23 @@ def champions(results: Sequence[Result], k: int | None = None) -> list[dict]:
     held-out re-trial summary, its selection summary and which candidate it was (0 = the
     best-scored genome). All trials of all runs are simulated in a few batches."""
     base = program_key(results[0].config)
-    cands, cfgs, owner = [], [], []
-    for i, r in enumerate(results):
+    cands, cfgs = [], []
+    for r in results:
         top = np.argsort(-r.final_fitness, kind="stable")[:k]
-        for g in [r.best_genome, *r.final_population[top]]:
-            cands.append(g)
-            cfgs.append(r.config)
-            owner.append(i)
+        cands += [r.best_genome, *r.final_population[top]]
+        cfgs += [r.config] * (1 + len(top))
     cands = np.stack(cands).astype(np.float32)
+    n = len(cands) // len(results)   # candidates a run: runs of one program share a population
     select_keys = jnp.stack([jax.random.fold_in(evolution.retrial_key(c.seed), 1) for c in cfgs])
     select = retrial_runs(base, cfgs, cands, select_keys)
-    picks = []
-    for i in range(len(results)):
-        idx = [j for j, o in enumerate(owner) if o == i]
-        picks.append(max(idx, key=lambda j: select[j]["mean"]))
+    pick = np.array([s["mean"] for s in select]).reshape(len(results), n).argmax(axis=1)
+    chosen = np.arange(len(results)) * n + pick
     run_cfgs = [r.config for r in results]
-    held_out = retrial_runs(base, run_cfgs, cands[picks])
-    nominal = _nominal_program(base)(jnp.asarray(cands[picks]), stacked_params(run_cfgs).physics)
+    held_out = retrial_runs(base, run_cfgs, cands[chosen])
+    nominal = _nominal_program(base)(jnp.asarray(cands[chosen]), stacked_params(run_cfgs).physics)
     nominal = np.asarray(jax.device_get(nominal))
     return [{"genome": cands[j], "distance": float(nominal[i]), "retrial": held_out[i],
-             "selection": select[j], "candidate": j - owner.index(i)}
-            for i, j in enumerate(picks)]
+             "selection": select[j], "candidate": int(pick[i])} for i, j in enumerate(chosen)]
 
 
 @functools.lru_cache(maxsize=8)
