@@ -34,9 +34,11 @@ REPO = Path(__file__).resolve().parent.parent
 
 # 8 generations in chunks of 2, a checkpoint after every chunk, the last 3 kept
 CK = dataclasses.replace(TINY, generations=8, checkpoint_every=2)
-# 24 generations for the processes that are killed; the same as these command-line options
-KILL = dataclasses.replace(TINY, generations=24, checkpoint_every=2)
-KILL_ARGS = ["--preset", "paper", "--population", "6", "--generations", "24", "--trial-seconds",
+# the processes that are killed run the same as these command-line options; 80 generations, so
+# that a kill up to 0.8 s after a checkpoint lands inside the run (a 24-generation run once ended
+# first on a CI machine: about 25 ms a generation once compiled)
+KILL = dataclasses.replace(TINY, generations=80, checkpoint_every=2)
+KILL_ARGS = ["--preset", "paper", "--population", "6", "--generations", "80", "--trial-seconds",
              "0.5", "--seed", "3", "--set", "elite_fraction=0.34", "--set", "chunk=2",
              "--set", "retrials=2", "--checkpoint-every", "2"]
 
@@ -270,6 +272,6 @@ def test_sigint_stops_at_a_chunk_boundary_with_a_checkpoint(tmp_path, kill_refer
     assert f"mjx-quad evolve --resume {run}" in last
     step = int(last.split("generation ")[1].split(".")[0])
     assert step % 2 == 0 and ckpt.list_steps(run)[-1] == step
-    assert out.strip().splitlines()[-1].startswith(f"gen {step:4d}/24")
+    assert out.strip().splitlines()[-1].startswith(f"gen {step:4d}/{KILL.generations}")
     assert len(csv_rows(run)) == step
     assert_same_run(kill_reference, evolve(KILL, progress=None, resume=run))
