@@ -27,6 +27,8 @@ def main() -> None:
     ap.add_argument("--settings", nargs="+", default=["100/50", "4/6", "4/4", "4/3", "3/4",
                                                       "2/4", "1/4"])
     ap.add_argument("--engines", nargs="+", default=["native", "mjx"], choices=replay.ENGINES)
+    ap.add_argument("--impls", nargs="+", default=["jax"], choices=["jax", "warp"],
+                    help="MJX implementations for the mjx engine")
     ap.add_argument("--trials", type=int, default=16)
     ap.add_argument("--angle", type=float, default=0.01, help="re-trial perturbation (rad, rad/s)")
     a = ap.parse_args()
@@ -41,14 +43,17 @@ def main() -> None:
     for s in a.settings:
         it, ls = (int(x) for x in s.split("/"))
         cfg = dataclasses.replace(r.config, solver_iterations=it, ls_iterations=ls)
-        for engine in a.engines:
-            if engine != "native" and it > 20:
-                continue   # the converged reference is taken on the C engine only (fast there)
+        runs = [("native", "jax")] if "native" in a.engines else []
+        runs += [("mjx", impl) for impl in a.impls if "mjx" in a.engines and it <= 20]
+        # (the converged reference is taken on the C engine only: fast there)
+        for engine, impl in runs:
+            c = dataclasses.replace(cfg, impl=impl)
             t0 = time.perf_counter()
-            d, bad = replay.distances(cfg, r.best_genome, pert, engine=engine)
-            tr = replay.replay(cfg, silent, engine=engine)
+            d, bad = replay.distances(c, r.best_genome, pert, engine=engine)
+            tr = replay.replay(c, silent, engine=engine)
             drift = tr.qpos[-1, 0] - tr.qpos[0, 0]
-            print(f"| {it}/{ls} | {engine} | {d.mean():.3f} +- {d.std():.3f} | {d.min():.3f} | "
+            name = engine if engine == "native" else f"mjx-{impl}"
+            print(f"| {it}/{ls} | {name} | {d.mean():.3f} +- {d.std():.3f} | {d.min():.3f} | "
                   f"{int(bad.sum())} | {drift:+.4f} | {time.perf_counter() - t0:.0f} |", flush=True)
 
 

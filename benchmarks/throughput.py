@@ -25,7 +25,7 @@ import numpy as np  # noqa: E402
 from mujoco import mjx  # noqa: E402
 
 from mjx_quad import Config, body, ga, rollout, sweep  # noqa: E402
-from mjx_quad.cli import _parse_value  # noqa: E402
+from mjx_quad.cli import parse_value  # noqa: E402
 from mjx_quad.config import TIMESTEP  # noqa: E402
 
 
@@ -44,19 +44,23 @@ def peak_gib():
 
 
 def raw_step(cfg, batch, steps):
+    """`mjx.step` alone with a fixed control, vmapped over robots like `rollout.simulate`."""
     mx = rollout.make_mjx_model(cfg)
     qpos0, _ = body.start_pose("walk")
-    d0 = mjx.make_data(mx).replace(qpos=jnp.asarray(qpos0, jnp.float32))
-    ds = jax.tree.map(lambda a: jnp.broadcast_to(a, (batch,) + a.shape), d0)
-    u = jnp.full((batch, 8), 0.5)
+    q = jnp.broadcast_to(jnp.asarray(qpos0, jnp.float32), (batch, qpos0.size))
+    u = jnp.full((8,), 0.5)
 
     @jax.jit
-    def run(ds):
-        def body_fn(d, _):
-            return jax.vmap(mjx.step, in_axes=(None, 0))(mx, d.replace(ctrl=u)), None
-        return jax.lax.scan(body_fn, ds, None, length=steps, unroll=cfg.unroll)[0].qpos
+    def run(q):
+        d0 = rollout.initial_data(cfg, mx, batch)
 
-    return timed(run, ds)
+        def one(q):
+            d = (mjx.make_data(mx) if d0 is None else d0).replace(qpos=q, ctrl=u)
+            return jax.lax.scan(lambda d, _: (mjx.step(mx, d), None), d, None, length=steps,
+                                unroll=cfg.unroll)[0].qpos
+        return jax.vmap(one)(q)
+
+    return timed(run, q)
 
 
 def full_rollout(cfg, batch, steps):
@@ -108,7 +112,7 @@ def main():
     ap.add_argument("--set", action="append", default=[], help="Config field=value")
     ap.add_argument("--record", action="store_true")
     a = ap.parse_args()
-    over = {k: _parse_value(v) for k, v in (s.split("=", 1) for s in a.set)}
+    over = {k: parse_value(v) for k, v in (s.split("=", 1) for s in a.set)}
     cfg = Config(**over)
     threads = os.cpu_count()
     dev = jax.devices()[0]
@@ -144,7 +148,7 @@ def main():
     det = "deterministic" if "xla_gpu_deterministic_ops=true" in os.environ.get("XLA_FLAGS", "") else "default"
     head = (f"## {datetime.date.today()} — {dev.device_kind} ({dev.platform}), throughput, "
             f"XLA GPU ops {det}, solver {cfg.solver_iterations}/{cfg.ls_iterations}, "
-            f"unroll {cfg.unroll}, "
+            f"unroll {cfg.unroll}, impl {cfg.impl}, "
             f"{a.steps} steps, robot-steps/s\n\nCommand: `python benchmarks/{Path(__file__).name} "
             f"{' '.join(sys.argv[1:])}`\n")
     print("\n" + head + "\n" + table)

@@ -24,7 +24,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 from mjx_quad import Result, analysis, preset, replay  # noqa: E402
-from mjx_quad.cli import _parse_value  # noqa: E402
+from mjx_quad.cli import parse_value  # noqa: E402
 from mjx_quad.sweep import champions, evolve_runs, grid_points, run_configs  # noqa: E402
 
 TORSO = 0.30
@@ -51,7 +51,7 @@ def main() -> None:
                     "distance on MJX and on the C engine over the same 32 perturbed re-trials")
     a = ap.parse_args()
     over = _assignments(a.set)
-    grid = {k: [_parse_value(x) for x in v.split(",")] for k, v in (g.split("=", 1) for g in a.grid)}
+    grid = {k: [parse_value(x) for x in v.split(",")] for k, v in (g.split("=", 1) for g in a.grid)}
     cfg = preset(a.preset, generations=a.generations, **over)
     configs = run_configs(cfg, range(a.seeds), grid)
     t0 = time.perf_counter()
@@ -109,7 +109,7 @@ def main() -> None:
 
 def _assignments(items: list[str]) -> dict:
     """Config overrides from FIELD=VALUE arguments, values parsed as the CLI parses them."""
-    return {k: _parse_value(v) for k, v in (s.split("=", 1) for s in items)}
+    return {k: parse_value(v) for k, v in (s.split("=", 1) for s in items)}
 
 
 GAIT_COLUMNS = ("gait (feet; legs)", "time each foot is down", "torso height mean (m)",

@@ -200,7 +200,10 @@ class Checkpoints:
 
 
 def config_diff(saved: Any, given: Any, ignore: Iterable[str] = (), path: str = "") -> list[str]:
-    """Human-readable differences of two JSON values: ['population: checkpoint 6, given 8']."""
+    """Human-readable differences of two JSON values: ['population: checkpoint 6, given 8'].
+    A config field that a checkpoint lacks because it is older than the field is no difference
+    when the given value is the one the older code ran with (`config.ADDED_FIELDS`)."""
+    from mjx_quad.config import ADDED_FIELDS
     ignore = set(ignore)
     if isinstance(saved, dict) and isinstance(given, dict):
         out = []
@@ -208,6 +211,8 @@ def config_diff(saved: Any, given: Any, ignore: Iterable[str] = (), path: str = 
             if k in ignore:
                 continue
             name = f"{path}.{k}" if path else str(k)
+            if k not in saved and k in ADDED_FIELDS and given[k] == ADDED_FIELDS[k]:
+                continue
             if k not in saved or k not in given:
                 which = "checkpoint" if k not in saved else "given config"
                 out.append(f"{name}: absent from the {which}")

@@ -69,7 +69,8 @@ def _parser() -> argparse.ArgumentParser:
     return p
 
 
-def _parse_value(text: str):
+def parse_value(text: str):
+    """A `--set` value: JSON (numbers, booleans, lists) when it parses, else the text itself."""
     import json
     try:
         v = json.loads(text)
@@ -98,7 +99,7 @@ def _config(args, base=None):
         if "=" not in item:
             raise ConfigError(f"--set expects FIELD=VALUE, got {item!r}")
         k, v = item.split("=", 1)
-        overrides[k.strip()] = _parse_value(v.strip())
+        overrides[k.strip()] = parse_value(v.strip())
     from mjx_quad.config import Config
     known = {f.name for f in dataclasses.fields(Config)}
     bad = sorted(set(overrides) - known)

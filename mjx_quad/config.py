@@ -17,6 +17,7 @@ from mjx_quad import inputs as inputs_lib
 
 TASKS = ("walk", "stand")
 SYMMETRIES = ("two_networks", "single", "shared_outputs")
+IMPLS = ("jax", "warp")
 PITCH_RANGE = (-0.45, 0.45)  # supported slopes (rise over run); the paper used -0.3 .. 0.2
 
 
@@ -65,6 +66,8 @@ class Config:
     ls_iterations: int = 6
     unroll: int = 1                      # time steps per iteration of the trial's lax.scan
                                          # (an XLA speed knob; results may differ in rounding)
+    impl: str = "jax"                    # MJX physics: "jax" (MJX-JAX) or "warp" (MJX-Warp,
+                                         # needs the `warp-lang` package; NVIDIA GPUs or CPU)
     # loop
     chunk: int = 10                      # generations per jitted call (progress granularity)
     checkpoint_every: int = 10           # generations between checkpoints (rounded up to whole
@@ -144,6 +147,10 @@ class Config:
             d["inputs"] = tuple(d["inputs"])
         return cls(**d)
 
+
+# Fields added after checkpoints were first written, with the value a checkpoint lacking them
+# implies, so that older runs still resume.
+ADDED_FIELDS = {"impl": "jax"}
 
 # Fields that do not change what a run computes: a resumed run may set them differently.
 RESUME_FREE = ("checkpoint_every", "keep_checkpoints")
@@ -229,6 +236,8 @@ def _validate(c: Config) -> None:
         _fail("init_period", c.init_period, f"a range inside period_bounds={c.period_bounds}")
     if c.task not in TASKS:
         _fail("task", c.task, f"one of {TASKS}")
+    if c.impl not in IMPLS:
+        _fail("impl", c.impl, f"one of {IMPLS}")
     if c.symmetry not in SYMMETRIES:
         _fail("symmetry", c.symmetry, f"one of {SYMMETRIES}")
     if c.hidden is not None and (not _is_int(c.hidden) or c.hidden < 1):

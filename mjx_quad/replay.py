@@ -254,14 +254,14 @@ def _native(cfg, genomes: np.ndarray, pert: rollout.Perturbation, phys: body.Phy
 MJX_BATCH = 16   # MJX re-trials run in batches of this size (padded), so one compilation serves all
 
 
-def _mjx_trial(cfg, mx, phys, legs, record, genome, pert_qpos, pert_qvel, friction_scale):
+def _mjx_trial(cfg, mx, phys, legs, record, d0, genome, pert_qpos, pert_qvel, friction_scale):
     """`rollout._trial` (one robot; vmapped) with the friction scale always applied, that also
     returns the per-step record when `record`. Checked against rollout in tests/test_replay.py."""
     m = body.apply_physics(mx, phys, friction_scale)
     qpos0, qvel0 = body.start_pose(cfg.task)
     qpos0 = jnp.asarray(qpos0, jnp.float32).at[7:15].add(pert_qpos)
     qvel0 = jnp.asarray(qvel0, jnp.float32).at[6:14].add(pert_qvel)
-    d = mjx.make_data(m).replace(qpos=qpos0, qvel=qvel0)
+    d = (mjx.make_data(m) if d0 is None else d0).replace(qpos=qpos0, qvel=qvel0)
     grav = body.gravity(phys.pitch)
 
     def step(d, i):
@@ -290,7 +290,8 @@ def _mjx_fn(cfg, record: bool):
 
     @jax.jit
     def run(phys, genomes, pert):
-        trial = functools.partial(_mjx_trial, cfg, mx, phys, legs, record)
+        d0 = rollout.initial_data(cfg, mx, genomes.shape[0])
+        trial = functools.partial(_mjx_trial, cfg, mx, phys, legs, record, d0)
         return jax.vmap(trial)(genomes, pert.qpos, pert.qvel, pert.friction_scale)
 
     return run

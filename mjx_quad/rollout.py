@@ -12,6 +12,7 @@ A trial whose state becomes NaN/inf or leaves a plausible range (|x|, |y| > 50 m
 from __future__ import annotations
 
 import functools
+import importlib.util
 
 import jax
 import jax.numpy as jnp
@@ -53,15 +54,57 @@ def sample_perturbation(key, batch: int, angle, velocity, friction) -> Perturbat
         friction_scale=jnp.maximum(1.0 + friction * jax.random.normal(kf, (batch,)), 0.0))
 
 
+# Name of the vmapped axis over runs (sweep programs), so that a trial can count every robot of
+# the program: MJX-Warp sizes its contact buffers for all of them at once.
+RUNS_AXIS = "runs"
+
+# The native model behind each MJX-Warp model made here: MJX-Warp builds its Data from an
+# MjModel, sized for the whole batch. Keyed by id, holding the MJX model so the id stays its own.
+_WARP_NATIVE: dict[int, tuple] = {}
+
+
 def make_mjx_model(cfg, mj_model=None):
-    """The config's MJX model (solver settings applied), from the default asset if not given."""
+    """The config's MJX model (solver settings and `cfg.impl` applied), from the default asset if
+    not given."""
     m = body.configure(mj_model if mj_model is not None else body.load_mj_model(),
                        cfg.solver_iterations, cfg.ls_iterations)
-    return mjx.put_model(m)
+    if cfg.impl == "jax":
+        return mjx.put_model(m)
+    if importlib.util.find_spec("warp") is None:
+        raise ImportError("Config.impl='warp' needs NVIDIA Warp: pip install 'mujoco-mjx[warp]' "
+                          "(the warp-lang package); or use impl='jax'")
+    import warp
+    from mujoco.mjx.third_party.mujoco_warp import OverflowType
+    warp.config.log_level = warp.LOG_WARNING   # no line for each kernel module it loads
+    mx = mjx.put_model(m, impl="warp")
+    # a solve that stops at the iteration cap is the setting, as in MJX-JAX, not an overflow
+    quiet = int(mx.opt._impl.warn_overflow) & ~int(OverflowType.ITERATIONS | OverflowType.LS_ITERATIONS)
+    mx = mx.replace(opt=mx.opt.replace(_impl=mx.opt._impl.replace(warn_overflow=quiet)))
+    _WARP_NATIVE[id(mx)] = (mx, m)
+    return mx
 
 
-def _trial(cfg, mx, phys, genome, pert_qpos, pert_qvel, friction_scale):
-    """One robot, one trial (vmapped by `simulate`)."""
+def initial_data(cfg, mx, batch: int):
+    """The Data every trial of a batch of `batch` starts from (before its pose is set), for
+    MJX-Warp; None for MJX-JAX, whose trials make their own. MJX-Warp gets the contact and
+    constraint room that MJX-JAX allocates for one robot, for each robot of the batch (and of
+    every run, inside a vmap over `RUNS_AXIS`)."""
+    if cfg.impl == "jax":
+        return None
+    if id(mx) not in _WARP_NATIVE:
+        raise ValueError("an impl='warp' model must come from rollout.make_mjx_model")
+    m = _WARP_NATIVE[id(mx)][1]
+    try:
+        robots = batch * jax.lax.axis_size(RUNS_AXIS)
+    except NameError:   # not inside a sweep's vmap over runs
+        robots = batch
+    room = mjx.make_data(m)
+    return mjx.make_data(m, impl="warp", naconmax=robots * room._impl.contact.dist.shape[0],
+                         njmax=room._impl.efc_J.shape[0])
+
+
+def _trial(cfg, mx, phys, d0, genome, pert_qpos, pert_qvel, friction_scale):
+    """One robot, one trial (vmapped by `simulate`), from `d0` (`initial_data`) if not None."""
     if cfg.perturb_friction > 0:
         m = body.apply_physics(mx, phys, friction_scale)
     else:
@@ -69,7 +112,7 @@ def _trial(cfg, mx, phys, genome, pert_qpos, pert_qvel, friction_scale):
     qpos0, qvel0 = body.start_pose(cfg.task)
     qpos0 = jnp.asarray(qpos0, jnp.float32).at[7:15].add(pert_qpos)
     qvel0 = jnp.asarray(qvel0, jnp.float32).at[6:14].add(pert_qvel)
-    d = mjx.make_data(m).replace(qpos=qpos0, qvel=qvel0)
+    d = (mjx.make_data(m) if d0 is None else d0).replace(qpos=qpos0, qvel=qvel0)
     ctrl = policy.decode(cfg, genome)
     grav = body.gravity(phys.pitch)
     steps = cfg.steps
@@ -101,7 +144,7 @@ def _trial(cfg, mx, phys, genome, pert_qpos, pert_qvel, friction_scale):
 
 def simulate(cfg, mx, phys, genomes: jax.Array, pert: Perturbation) -> Outcome:
     """Run one trial for each row of `genomes` (batch, genome_size) under `pert`."""
-    run = functools.partial(_trial, cfg, mx, phys)
+    run = functools.partial(_trial, cfg, mx, phys, initial_data(cfg, mx, genomes.shape[0]))
     return jax.vmap(run)(genomes, pert.qpos, pert.qvel, pert.friction_scale)
 
 
@@ -126,5 +169,5 @@ def robot_steps(cfg, generations: int = 1) -> int:
     return cfg.population * cfg.trials * cfg.steps * generations
 
 
-__all__ = ["Outcome", "Perturbation", "make_mjx_model", "simulate", "score", "robot_steps",
+__all__ = ["Outcome", "Perturbation", "make_mjx_model", "initial_data", "simulate", "score", "robot_steps",
            "no_perturbation", "sample_perturbation"]

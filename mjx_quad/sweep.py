@@ -103,7 +103,7 @@ def _program(base: Config, length: int) -> Callable:
     def run(states, params):
         def one(state, p):
             return jax.lax.scan(lambda s, _: gen(s, p), state, None, length=length)
-        return jax.vmap(one)(states, params)
+        return jax.vmap(one, axis_name=rollout.RUNS_AXIS)(states, params)
 
     return jax.jit(run)
 
@@ -322,7 +322,7 @@ def _restore_group(store, base: Config, states, meta: dict, sharding, say):
 def _retrial_program(base: Config) -> Callable:
     """`evolution.retrial`'s compiled re-trials, vmapped over runs (genome, physics, key)."""
     one = evolution._cached_retrial(base, base.retrials, float(base.retrial_angle))
-    return jax.jit(jax.vmap(one))
+    return jax.jit(jax.vmap(one, axis_name=rollout.RUNS_AXIS))
 
 
 def retrial_runs(base: Config, configs: Sequence[Config], best: np.ndarray,
@@ -451,6 +451,6 @@ def _nominal_program(base: Config) -> Callable:
     def run(genomes, phys):
         def one(g, p):
             return rollout.simulate(base, mx, p, g[None], rollout.no_perturbation(1)).distance[0]
-        return jax.vmap(one)(genomes, phys)
+        return jax.vmap(one, axis_name=rollout.RUNS_AXIS)(genomes, phys)
 
     return jax.jit(run)

@@ -1,0 +1,87 @@
+"""`Config.impl="warp"`: MJX-Warp physics behind the same rollout, GA and sweep code.
+
+Runs on the CPU (Warp compiles its kernels for the CPU too) when the `warp-lang` package is
+installed (`pip install -e ".[warp]"`; `.ci/run` installs it); otherwise these tests are skipped,
+except the one that checks the message a user without Warp gets.
+"""
+
+import dataclasses
+import importlib.util
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from mjx_quad import Config, Result, analysis, body, evolve, replay, rollout, sweep
+
+from conftest import TINY
+
+WALKER = "examples/walk-h100-seed3"
+HAVE_WARP = importlib.util.find_spec("warp") is not None
+needs_warp = pytest.mark.skipif(not HAVE_WARP, reason="warp-lang is not installed "
+                                "(pip install -e '.[warp]')")
+TINY_WARP = dataclasses.replace(TINY, impl="warp", generations=2)
+
+
+def test_without_warp_the_error_says_what_to_install(monkeypatch):
+    real = importlib.util.find_spec
+    monkeypatch.setattr(importlib.util, "find_spec",
+                        lambda name, *a: None if name == "warp" else real(name, *a))
+    with pytest.raises(ImportError, match=r"mujoco-mjx\[warp\].*impl='jax'"):
+        rollout.make_mjx_model(Config(impl="warp"))
+
+
+@pytest.fixture(scope="module")
+def walker():
+    import os
+    return Result.load(os.path.join(os.path.dirname(__file__), "..", WALKER))
+
+
+@needs_warp
+def test_contact_room_counts_every_robot_of_every_run():
+    cfg = Config(impl="warp")
+    mx = rollout.make_mjx_model(cfg)
+    per_robot = rollout.initial_data(cfg, mx, 1)._impl.contact__dist.shape[0]
+    assert per_robot == 17       # the asset's explicit floor pairs, as MJX-JAX allocates them
+    seen = []
+
+    def one(x):
+        seen.append(rollout.initial_data(cfg, mx, 5)._impl.contact__dist.shape[0])
+        return x
+
+    jax.vmap(one, axis_name=rollout.RUNS_AXIS)(jnp.zeros(3))
+    assert seen == [3 * 5 * per_robot]
+    assert rollout.initial_data(Config(), rollout.make_mjx_model(Config()), 5) is None
+
+
+@needs_warp
+def test_a_walker_walks_as_far_on_warp_as_on_jax_and_the_c_engine(walker):
+    # 4 perturbed 2 s trials of the saved walker on each engine: the means agree within 5%
+    cfg = dataclasses.replace(walker.config, trial_seconds=2.0)
+    pert = analysis.perturbations(jax.random.PRNGKey(5), 4, 0.01)
+    means = {}
+    for name, c, engine in (("native", cfg, "native"), ("jax", cfg, "mjx"),
+                            ("warp", dataclasses.replace(cfg, impl="warp"), "mjx")):
+        d, bad = replay.distances(c, walker.best_genome, pert, engine=engine)
+        assert not bad.any(), name
+        means[name] = float(d.mean())
+    assert means["native"] > 0.3, means          # it walks in 2 s
+    assert means["warp"] == pytest.approx(means["native"], rel=0.05), means
+    assert means["warp"] == pytest.approx(means["jax"], rel=0.05), means
+
+
+@needs_warp
+def test_warp_evolution_is_reproducible_and_a_sweep_gives_each_run_its_own(walker):
+    a = evolve(TINY_WARP, progress=None)
+    b = evolve(TINY_WARP, progress=None)
+    for k, v in a.history.items():
+        np.testing.assert_array_equal(b.history[k], v, err_msg=k)
+    assert np.all(np.isfinite(a.history["best"])) and a.history["unstable"].sum() == 0
+    np.testing.assert_array_equal(a.best_genome, b.best_genome)
+    # two seeds in one vmapped sweep program (worlds of both runs in one MJX-Warp batch)
+    configs = sweep.run_configs(TINY_WARP, [3, 4])
+    runs = sweep.evolve_runs(configs, progress=None)
+    assert [r.config.seed for r in runs] == [3, 4]
+    assert not np.array_equal(runs[0].history["best"], runs[1].history["best"])
+    np.testing.assert_allclose(runs[0].history["best"], a.history["best"], rtol=1e-4)
