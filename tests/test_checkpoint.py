@@ -123,6 +123,11 @@ def test_config_diff_names_nested_fields():
         == ["runs[1].seed: checkpoint 2, given 3"]
     assert ckpt.config_diff({"a": 1, "b": 2}, {"a": 1, "b": 5}, ignore=["b"]) == []
     assert ckpt.config_diff({"a": 1}, {"a": 1, "c": 0}) == ["c: absent from the checkpoint"]
+    # a checkpoint from before `impl` existed ran MJX-JAX: it resumes as impl="jax" only
+    old = {k: v for k, v in ckpt.jsonable(CK.to_dict()).items() if k != "impl"}
+    assert ckpt.config_diff(old, ckpt.jsonable(CK.to_dict())) == []
+    warp = ckpt.jsonable(dataclasses.replace(CK, impl="warp").to_dict())
+    assert ckpt.config_diff(old, warp) == ["impl: absent from the checkpoint"]
 
 
 # ---- evolve, checkpointed and resumed in this process ---------------------------------------
