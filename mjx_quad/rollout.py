@@ -1,5 +1,6 @@
 """Trials: the whole batch of robots stepped at once with `vmap` over `mjx.step`, the policy fused
-into the same `lax.scan` over time steps (paper: "Genetic Algorithm", fitness).
+into the same `lax.scan` over time steps (paper: "Genetic Algorithm", fitness). The physics is
+MJX-JAX or, with `Config.impl="warp"`, MJX-Warp; the code above `mjx.step` is the same.
 
 Fitness, walking: (forward x displacement of the torso)^2, zero for backward motion (the paper).
 Fitness, standing: the torso's mean height over the second half of the trial, as a fraction of
