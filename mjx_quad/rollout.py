@@ -79,7 +79,8 @@ def make_mjx_model(cfg, mj_model=None):
     warp.config.log_level = warp.LOG_WARNING   # no line for each kernel module it loads
     mx = mjx.put_model(m, impl="warp")
     # a solve that stops at the iteration cap is the setting, as in MJX-JAX, not an overflow
-    quiet = int(mx.opt._impl.warn_overflow) & ~int(OverflowType.ITERATIONS | OverflowType.LS_ITERATIONS)
+    capped = int(OverflowType.ITERATIONS | OverflowType.LS_ITERATIONS)
+    quiet = int(mx.opt._impl.warn_overflow) & ~capped
     mx = mx.replace(opt=mx.opt.replace(_impl=mx.opt._impl.replace(warn_overflow=quiet)))
     _WARP_NATIVE[id(mx)] = (mx, m)
     return mx
@@ -170,5 +171,5 @@ def robot_steps(cfg, generations: int = 1) -> int:
     return cfg.population * cfg.trials * cfg.steps * generations
 
 
-__all__ = ["Outcome", "Perturbation", "make_mjx_model", "initial_data", "simulate", "score", "robot_steps",
-           "no_perturbation", "sample_perturbation"]
+__all__ = ["Outcome", "Perturbation", "make_mjx_model", "initial_data", "simulate", "score",
+           "robot_steps", "no_perturbation", "sample_perturbation", "RUNS_AXIS"]
