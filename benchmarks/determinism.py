@@ -45,7 +45,8 @@ def main() -> None:
         cfg = dataclasses.replace(r.config, impl=impl)
         mx = rollout.make_mjx_model(cfg)
         phys = body.physics_from_config(cfg)
-        run = jax.jit(lambda g, p: rollout.simulate(cfg, mx, phys, g, p).distance)
+        run = jax.jit(lambda g, p, cfg=cfg, mx=mx, phys=phys:
+                      rollout.simulate(cfg, mx, phys, g, p).distance)
         t0 = time.perf_counter()
         d1 = np.asarray(run(genomes, pert))
         d2 = np.asarray(run(genomes, pert))

@@ -12,10 +12,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-
-from mjx_quad import Config, Result, analysis, body, evolve, replay, rollout, sweep
-
 from conftest import TINY
+
+from mjx_quad import Config, Result, analysis, evolve, replay, rollout, sweep
 
 WALKER = "examples/walk-h100-seed3"
 HAVE_WARP = importlib.util.find_spec("warp") is not None
@@ -30,6 +29,12 @@ def test_without_warp_the_error_says_what_to_install(monkeypatch):
                         lambda name, *a: None if name == "warp" else real(name, *a))
     with pytest.raises(ImportError, match=r"mujoco-mjx\[warp\].*impl='jax'"):
         rollout.make_mjx_model(Config(impl="warp"))
+
+
+def test_a_warp_config_with_a_model_made_elsewhere_is_refused():
+    mx = rollout.make_mjx_model(Config())           # an MJX-JAX model
+    with pytest.raises(ValueError, match="must come from rollout.make_mjx_model"):
+        rollout.initial_data(Config(impl="warp"), mx, 4)
 
 
 @pytest.fixture(scope="module")
