@@ -55,7 +55,7 @@ def raw_step(cfg, batch, steps):
         d0 = rollout.initial_data(cfg, mx, batch)
 
         def one(q):
-            d = (mjx.make_data(mx) if d0 is None else d0).replace(qpos=q, ctrl=u)
+            d = d0.replace(qpos=q, ctrl=u)
             return jax.lax.scan(lambda d, _: (mjx.step(mx, d), None), d, None, length=steps,
                                 unroll=cfg.unroll)[0].qpos
         return jax.vmap(one)(q)

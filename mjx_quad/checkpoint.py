@@ -31,6 +31,8 @@ from typing import Any, Iterable
 import jax
 import numpy as np
 
+from mjx_quad.config import ADDED_FIELDS
+
 FORMAT = 1
 SUBDIR = "checkpoints"
 QUARANTINE = "checkpoints-unreadable"
@@ -203,7 +205,6 @@ def config_diff(saved: Any, given: Any, ignore: Iterable[str] = (), path: str = 
     """Human-readable differences of two JSON values: ['population: checkpoint 6, given 8'].
     A config field that a checkpoint lacks because it is older than the field is no difference
     when the given value is the one the older code ran with (`config.ADDED_FIELDS`)."""
-    from mjx_quad.config import ADDED_FIELDS
     ignore = set(ignore)
     if isinstance(saved, dict) and isinstance(given, dict):
         out = []

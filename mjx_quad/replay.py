@@ -261,7 +261,7 @@ def _mjx_trial(cfg, mx, phys, legs, record, d0, genome, pert_qpos, pert_qvel, fr
     qpos0, qvel0 = body.start_pose(cfg.task)
     qpos0 = jnp.asarray(qpos0, jnp.float32).at[7:15].add(pert_qpos)
     qvel0 = jnp.asarray(qvel0, jnp.float32).at[6:14].add(pert_qvel)
-    d = (mjx.make_data(m) if d0 is None else d0).replace(qpos=qpos0, qvel=qvel0)
+    d = d0.replace(qpos=qpos0, qvel=qvel0)
     grav = body.gravity(phys.pitch)
 
     def step(d, i):

@@ -87,12 +87,11 @@ def make_mjx_model(cfg, mj_model=None):
 
 
 def initial_data(cfg, mx, batch: int):
-    """The Data every trial of a batch of `batch` starts from (before its pose is set), for
-    MJX-Warp; None for MJX-JAX, whose trials make their own. MJX-Warp gets the contact and
-    constraint room that MJX-JAX allocates for one robot, for each robot of the batch (and of
-    every run, inside a vmap over `RUNS_AXIS`)."""
+    """The Data every trial of a batch of `batch` starts from (before its pose is set). MJX-Warp
+    gets the contact and constraint room that MJX-JAX allocates for one robot, for each robot of
+    the batch (and of every run, inside a vmap over `RUNS_AXIS`)."""
     if cfg.impl == "jax":
-        return None
+        return mjx.make_data(mx)
     if id(mx) not in _WARP_NATIVE:
         raise ValueError("an impl='warp' model must come from rollout.make_mjx_model")
     m = _WARP_NATIVE[id(mx)][1]
@@ -106,7 +105,7 @@ def initial_data(cfg, mx, batch: int):
 
 
 def _trial(cfg, mx, phys, d0, genome, pert_qpos, pert_qvel, friction_scale):
-    """One robot, one trial (vmapped by `simulate`), from `d0` (`initial_data`) if not None."""
+    """One robot, one trial (vmapped by `simulate`), from `d0` (`initial_data`)."""
     if cfg.perturb_friction > 0:
         m = body.apply_physics(mx, phys, friction_scale)
     else:
@@ -114,7 +113,7 @@ def _trial(cfg, mx, phys, d0, genome, pert_qpos, pert_qvel, friction_scale):
     qpos0, qvel0 = body.start_pose(cfg.task)
     qpos0 = jnp.asarray(qpos0, jnp.float32).at[7:15].add(pert_qpos)
     qvel0 = jnp.asarray(qvel0, jnp.float32).at[6:14].add(pert_qvel)
-    d = (mjx.make_data(m) if d0 is None else d0).replace(qpos=qpos0, qvel=qvel0)
+    d = d0.replace(qpos=qpos0, qvel=qvel0)
     ctrl = policy.decode(cfg, genome)
     grav = body.gravity(phys.pitch)
     steps = cfg.steps

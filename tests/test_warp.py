@@ -7,6 +7,7 @@ except the one that checks the message a user without Warp gets.
 
 import dataclasses
 import importlib.util
+import os
 
 import jax
 import jax.numpy as jnp
@@ -39,7 +40,6 @@ def test_a_warp_config_with_a_model_made_elsewhere_is_refused():
 
 @pytest.fixture(scope="module")
 def walker():
-    import os
     return Result.load(os.path.join(os.path.dirname(__file__), "..", WALKER))
 
 
@@ -57,7 +57,9 @@ def test_contact_room_counts_every_robot_of_every_run():
 
     jax.vmap(one, axis_name=rollout.RUNS_AXIS)(jnp.zeros(3))
     assert seen == [3 * 5 * per_robot]
-    assert rollout.initial_data(Config(), rollout.make_mjx_model(Config()), 5) is None
+    # MJX-JAX's template is one robot's Data, broadcast by the trial's vmap
+    jd = rollout.initial_data(Config(), rollout.make_mjx_model(Config()), 5)
+    assert jd.impl.value == "jax" and jd._impl.contact.dist.shape == (per_robot,)
 
 
 @needs_warp
@@ -77,7 +79,7 @@ def test_a_walker_walks_as_far_on_warp_as_on_jax_and_the_c_engine(walker):
 
 
 @needs_warp
-def test_warp_evolution_is_reproducible_and_a_sweep_gives_each_run_its_own(walker):
+def test_warp_evolution_is_reproducible_and_a_sweep_gives_each_run_its_own():
     a = evolve(TINY_WARP, progress=None)
     b = evolve(TINY_WARP, progress=None)
     for k, v in a.history.items():
