@@ -148,7 +148,9 @@ def main():
     det = "deterministic" if "xla_gpu_deterministic_ops=true" in os.environ.get("XLA_FLAGS", "") else "default"
     head = (f"## {datetime.date.today()} — {dev.device_kind} ({dev.platform}), throughput, "
             f"XLA GPU ops {det}, solver {cfg.solver_iterations}/{cfg.ls_iterations}, "
-            f"unroll {cfg.unroll}, impl {cfg.impl}, "
+            f"unroll {cfg.unroll}, impl {cfg.impl}"
+            + (f" (graph mode {os.environ.get(rollout.WARP_GRAPH_ENV) or 'default'})"
+               if cfg.impl == "warp" else "") + ", "
             f"{a.steps} steps, robot-steps/s\n\nCommand: `python benchmarks/{Path(__file__).name} "
             f"{' '.join(sys.argv[1:])}`\n")
     print("\n" + head + "\n" + table)

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import functools
 import importlib.util
+import os
 
 import jax
 import jax.numpy as jnp
@@ -63,6 +64,22 @@ RUNS_AXIS = "runs"
 # MjModel, sized for the whole batch. Keyed by id, holding the MJX model so the id stays its own.
 _WARP_NATIVE: dict[int, tuple] = {}
 
+# MJX-Warp's CUDA-graph capture mode (warp.JaxCallableGraphMode), a speed setting with the same
+# results: MJX_QUAD_WARP_GRAPH=none|jax|warp|warp_staged|warp_staged_ex; unset, MJX chooses
+# (WARP on a GPU).
+WARP_GRAPH_ENV = "MJX_QUAD_WARP_GRAPH"
+WARP_GRAPH_MODES = ("none", "jax", "warp", "warp_staged", "warp_staged_ex")
+
+
+def _warp_graph_mode():
+    name = os.environ.get(WARP_GRAPH_ENV, "").strip().lower()
+    if not name:
+        return None
+    if name not in WARP_GRAPH_MODES:
+        raise ValueError(f"{WARP_GRAPH_ENV}={name!r}: use one of {', '.join(WARP_GRAPH_MODES)}")
+    import warp
+    return getattr(warp.JaxCallableGraphMode, name.upper())
+
 
 def make_mjx_model(cfg, mj_model=None):
     """The config's MJX model (solver settings and `cfg.impl` applied), from the default asset if
@@ -77,7 +94,7 @@ def make_mjx_model(cfg, mj_model=None):
     import warp
     from mujoco.mjx.third_party.mujoco_warp import OverflowType
     warp.config.log_level = warp.LOG_WARNING   # no line for each kernel module it loads
-    mx = mjx.put_model(m, impl="warp")
+    mx = mjx.put_model(m, impl="warp", graph_mode=_warp_graph_mode())
     # a solve that stops at the iteration cap is the setting, as in MJX-JAX, not an overflow
     capped = int(OverflowType.ITERATIONS | OverflowType.LS_ITERATIONS)
     quiet = int(mx.opt._impl.warn_overflow) & ~capped

@@ -38,6 +38,17 @@ def test_a_warp_config_with_a_model_made_elsewhere_is_refused():
         rollout.initial_data(Config(impl="warp"), mx, 4)
 
 
+@needs_warp
+def test_warp_graph_mode_is_read_from_the_environment_and_checked(monkeypatch):
+    import warp
+    monkeypatch.setenv(rollout.WARP_GRAPH_ENV, "none")
+    mx = rollout.make_mjx_model(Config(impl="warp"))
+    assert mx.opt._impl.graph_mode == warp.JaxCallableGraphMode.NONE
+    monkeypatch.setenv(rollout.WARP_GRAPH_ENV, "fast")
+    with pytest.raises(ValueError, match="MJX_QUAD_WARP_GRAPH='fast': use one of none, jax"):
+        rollout.make_mjx_model(Config(impl="warp"))
+
+
 @pytest.fixture(scope="module")
 def walker():
     return Result.load(os.path.join(os.path.dirname(__file__), "..", WALKER))
