@@ -15,6 +15,7 @@ from __future__ import annotations
 import functools
 import importlib.util
 import os
+import warnings
 
 import jax
 import jax.numpy as jnp
@@ -66,17 +67,25 @@ _WARP_NATIVE: dict[int, tuple] = {}
 
 # MJX-Warp's CUDA-graph capture mode (warp.JaxCallableGraphMode), a speed setting with the same
 # results: MJX_QUAD_WARP_GRAPH=none|jax|warp|warp_staged|warp_staged_ex; unset, MJX chooses
-# (WARP on a GPU).
+# (WARP on a GPU: the fastest measured, see benchmarks/RESULTS.md).
 WARP_GRAPH_ENV = "MJX_QUAD_WARP_GRAPH"
 WARP_GRAPH_MODES = ("none", "jax", "warp", "warp_staged", "warp_staged_ex")
 
 
-def _warp_graph_mode():
+class NondeterminismWarning(UserWarning):
+    """Results of this run will not repeat bit for bit on this device."""
+
+
+def _warp_graph_mode(on_gpu: bool):
     name = os.environ.get(WARP_GRAPH_ENV, "").strip().lower()
     if not name:
         return None
     if name not in WARP_GRAPH_MODES:
         raise ValueError(f"{WARP_GRAPH_ENV}={name!r}: use one of {', '.join(WARP_GRAPH_MODES)}")
+    if name == "jax" and on_gpu:
+        # measured (H200): CUDA_ERROR_NOT_SUPPORTED when the scan over steps runs
+        raise ValueError(f"{WARP_GRAPH_ENV}=jax does not run inside a trial's lax.scan on a GPU; "
+                         "use warp (the default) or warp_staged")
     import warp
     return getattr(warp.JaxCallableGraphMode, name.upper())
 
@@ -94,7 +103,13 @@ def make_mjx_model(cfg, mj_model=None):
     import warp
     from mujoco.mjx.third_party.mujoco_warp import OverflowType
     warp.config.log_level = warp.LOG_WARNING   # no line for each kernel module it loads
-    mx = mjx.put_model(m, impl="warp", graph_mode=_warp_graph_mode())
+    on_gpu = jax.default_backend() == "gpu"
+    if on_gpu:
+        warnings.warn("impl='warp' on a GPU is not deterministic: Warp's kernels sum with atomics, "
+                      "so the same config and seed give another run each time (measured: a "
+                      "walker's trial moved by up to 0.15 m of 3.4 m). Use impl='jax' for "
+                      "reproducible runs", NondeterminismWarning, stacklevel=2)
+    mx = mjx.put_model(m, impl="warp", graph_mode=_warp_graph_mode(on_gpu))
     # a solve that stops at the iteration cap is the setting, as in MJX-JAX, not an overflow
     capped = int(OverflowType.ITERATIONS | OverflowType.LS_ITERATIONS)
     quiet = int(mx.opt._impl.warn_overflow) & ~capped

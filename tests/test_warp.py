@@ -49,6 +49,15 @@ def test_warp_graph_mode_is_read_from_the_environment_and_checked(monkeypatch):
         rollout.make_mjx_model(Config(impl="warp"))
 
 
+@needs_warp
+def test_on_a_gpu_warp_warns_it_is_not_deterministic_and_refuses_jax_graphs(monkeypatch):
+    monkeypatch.setattr(jax, "default_backend", lambda: "gpu")
+    monkeypatch.setenv(rollout.WARP_GRAPH_ENV, "jax")
+    with pytest.warns(rollout.NondeterminismWarning, match="impl='jax' for reproducible"), \
+            pytest.raises(ValueError, match="does not run inside a trial's lax.scan on a GPU"):
+        rollout.make_mjx_model(Config(impl="warp"))
+
+
 @pytest.fixture(scope="module")
 def walker():
     return Result.load(os.path.join(os.path.dirname(__file__), "..", WALKER))
