@@ -29,6 +29,13 @@ if (_os.name == "posix" and _os.uname().sysname == "Linux" and "MUJOCO_GL" not i
 import contextlib as _contextlib  # noqa: E402
 import io as _io  # noqa: E402
 
+# MJX_QUAD_WARP_DETERMINISTIC=1: Warp's run-to-run deterministic atomics for MJX-Warp's kernels,
+# which take the mode when their modules are created, at MJX's import (experimental; see README).
+if _os.environ.get("MJX_QUAD_WARP_DETERMINISTIC", "0") == "1":
+    import warp as _wp
+
+    _wp.config.deterministic = _wp.DeterministicMode.RUN_TO_RUN
+
 # MJX prints "Failed to import warp" on import when its optional Warp backend is absent.
 with _contextlib.redirect_stdout(_io.StringIO()):
     from mujoco import mjx as _mjx  # noqa: E402,F401

@@ -105,10 +105,13 @@ def make_mjx_model(cfg, mj_model=None):
     warp.config.log_level = warp.LOG_WARNING   # no line for each kernel module it loads
     on_gpu = jax.default_backend() == "gpu"
     if on_gpu:
+        asked = warp.config.deterministic != warp.DeterministicMode.NOT_GUARANTEED
         warnings.warn("impl='warp' on a GPU is not deterministic: Warp's kernels sum with atomics, "
                       "so the same config and seed give another run each time (measured: a "
-                      "walker's trial moved by up to 0.15 m of 3.4 m). Use impl='jax' for "
-                      "reproducible runs", NondeterminismWarning, stacklevel=2)
+                      "walker's trial moved by up to 0.15 m of 3.4 m). "
+                      + ("MJX_QUAD_WARP_DETERMINISTIC=1 asks Warp for deterministic atomics; "
+                         "whether that makes MJX-Warp repeat is not measured yet. " if asked else "")
+                      + "Use impl='jax' for reproducible runs", NondeterminismWarning, stacklevel=2)
     mx = mjx.put_model(m, impl="warp", graph_mode=_warp_graph_mode(on_gpu))
     # a solve that stops at the iteration cap is the setting, as in MJX-JAX, not an overflow
     capped = int(OverflowType.ITERATIONS | OverflowType.LS_ITERATIONS)

@@ -8,6 +8,8 @@ except the one that checks the message a user without Warp gets.
 import dataclasses
 import importlib.util
 import os
+import subprocess
+import sys
 
 import jax
 import jax.numpy as jnp
@@ -56,6 +58,19 @@ def test_on_a_gpu_warp_warns_it_is_not_deterministic_and_refuses_jax_graphs(monk
     with pytest.warns(rollout.NondeterminismWarning, match="impl='jax' for reproducible"), \
             pytest.raises(ValueError, match="does not run inside a trial's lax.scan on a GPU"):
         rollout.make_mjx_model(Config(impl="warp"))
+
+
+@needs_warp
+def test_the_warp_deterministic_switch_reaches_mjx_warps_kernel_modules():
+    """The mode must be set before MJX's import creates the modules; checked in a fresh process."""
+    code = ("import mjx_quad, warp; from warp._src.context import user_modules as u; "
+            "modes = {int(m.options['deterministic']) for n, m in u.items() if 'mujoco_warp' in n}; "
+            "print(len([n for n in u if 'mujoco_warp' in n]), sorted(modes))")
+    env = dict(os.environ, MJX_QUAD_WARP_DETERMINISTIC="1")
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
+                         check=True).stdout.split("\n")[-2]
+    count, modes = out.split(" ", 1)
+    assert int(count) > 10 and modes == "[1]"     # every module: RUN_TO_RUN
 
 
 @pytest.fixture(scope="module")
