@@ -7,6 +7,7 @@ except the one that checks the message a user without Warp gets.
 
 import dataclasses
 import importlib.util
+import json
 import os
 import subprocess
 import sys
@@ -127,3 +128,30 @@ def test_warp_evolution_is_reproducible_and_a_sweep_gives_each_run_its_own():
     assert [r.config.seed for r in runs] == [3, 4]
     assert not np.array_equal(runs[0].history["best"], runs[1].history["best"])
     np.testing.assert_allclose(runs[0].history["best"], a.history["best"], rtol=1e-4)
+
+
+SHARDED_WARP = """
+import json, sys
+sys.path.insert(0, {tests!r})
+import dataclasses, jax
+from conftest import TINY
+from mjx_quad.sweep import evolve_runs, run_configs
+assert len(jax.devices()) == 2, jax.devices()
+configs = run_configs(dataclasses.replace(TINY, impl="warp", generations=2), [3, 4])
+both = evolve_runs(configs, progress=None)
+one = evolve_runs(configs, progress=None, devices=jax.devices()[:1])
+print(json.dumps([[r.history["best"].tolist() for r in rs] for rs in (both, one)]))
+"""
+
+
+@needs_warp
+def test_a_warp_sweep_sharded_over_two_devices_equals_one_device():
+    env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=2",
+               JAX_PLATFORMS="cpu")
+    code = SHARDED_WARP.format(tests=os.path.dirname(__file__))
+    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env,
+                       timeout=600)
+    assert p.returncode == 0, p.stderr[-2000:]
+    both, one = json.loads(p.stdout.strip().splitlines()[-1])
+    assert both != [[0.0, 0.0], [0.0, 0.0]]
+    np.testing.assert_array_equal(np.array(both), np.array(one))   # Warp: layout-independent
