@@ -32,7 +32,11 @@ import io as _io  # noqa: E402
 # MJX_QUAD_WARP_DETERMINISTIC=1: Warp's run-to-run deterministic atomics for MJX-Warp's kernels,
 # which take the mode when their modules are created, at MJX's import (experimental; see README).
 if _os.environ.get("MJX_QUAD_WARP_DETERMINISTIC", "0") == "1":
-    import warp as _wp
+    try:
+        import warp as _wp
+    except ImportError as _e:
+        raise ImportError("MJX_QUAD_WARP_DETERMINISTIC=1 needs NVIDIA Warp: pip install "
+                          "'mujoco-mjx[warp]', or unset the variable") from _e
 
     _wp.config.deterministic = _wp.DeterministicMode.RUN_TO_RUN
 
