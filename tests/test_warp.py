@@ -11,6 +11,7 @@ import json
 import os
 import subprocess
 import sys
+import warnings
 
 import jax
 import jax.numpy as jnp
@@ -45,7 +46,9 @@ def test_a_warp_config_with_a_model_made_elsewhere_is_refused():
 def test_warp_graph_mode_is_read_from_the_environment_and_checked(monkeypatch):
     import warp
     monkeypatch.setenv(rollout.WARP_GRAPH_ENV, "none")
-    mx = rollout.make_mjx_model(Config(impl="warp"))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", rollout.NondeterminismWarning)   # none on the CPU
+        mx = rollout.make_mjx_model(Config(impl="warp"))
     assert mx.opt._impl.graph_mode == warp.JaxCallableGraphMode.NONE
     monkeypatch.setenv(rollout.WARP_GRAPH_ENV, "fast")
     with pytest.raises(ValueError, match="MJX_QUAD_WARP_GRAPH='fast': use one of none, jax"):
