@@ -31,7 +31,15 @@ import io as _io  # noqa: E402
 
 # MJX_QUAD_WARP_DETERMINISTIC=1: Warp's run-to-run deterministic atomics for MJX-Warp's kernels,
 # which take the mode when their modules are created, at MJX's import (experimental; see README).
-if _os.environ.get("MJX_QUAD_WARP_DETERMINISTIC", "0") == "1":
+_warp_det = _os.environ.get("MJX_QUAD_WARP_DETERMINISTIC", "").strip()
+if _warp_det not in ("", "0", "1"):
+    raise ValueError(f"MJX_QUAD_WARP_DETERMINISTIC={_warp_det!r}: use 1 (on) or 0 (off)")
+if _warp_det == "1":
+    import sys as _sys
+
+    if "mujoco.mjx" in _sys.modules:
+        raise ImportError("MJX_QUAD_WARP_DETERMINISTIC=1 must act before mujoco.mjx is imported "
+                          "(MJX-Warp's kernels take the mode then): import mjx_quad first")
     try:
         import warp as _wp
     except ImportError as _e:

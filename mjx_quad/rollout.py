@@ -67,7 +67,8 @@ _WARP_NATIVE: dict[int, tuple] = {}
 
 # MJX-Warp's CUDA-graph capture mode (warp.JaxCallableGraphMode), a speed setting with the same
 # results: MJX_QUAD_WARP_GRAPH=none|jax|warp|warp_staged|warp_staged_ex; unset, MJX chooses
-# (WARP on a GPU: the fastest measured, see benchmarks/RESULTS.md).
+# (WARP on a GPU: the fastest measured, see benchmarks/RESULTS.md). Read when a model is made;
+# evolve and sweeps cache their models per config, so set it before the first run of a process.
 WARP_GRAPH_ENV = "MJX_QUAD_WARP_GRAPH"
 WARP_GRAPH_MODES = ("none", "jax", "warp", "warp_staged", "warp_staged_ex")
 
@@ -206,4 +207,5 @@ def robot_steps(cfg, generations: int = 1) -> int:
 
 
 __all__ = ["Outcome", "Perturbation", "make_mjx_model", "initial_data", "simulate", "score",
-           "robot_steps", "no_perturbation", "sample_perturbation", "RUNS_AXIS"]
+           "robot_steps", "no_perturbation", "sample_perturbation", "RUNS_AXIS",
+           "NondeterminismWarning", "WARP_GRAPH_ENV"]

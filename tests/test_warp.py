@@ -9,6 +9,7 @@ import dataclasses
 import importlib.util
 import json
 import os
+import re
 import subprocess
 import sys
 import warnings
@@ -58,6 +59,10 @@ def test_warp_graph_mode_is_read_from_the_environment_and_checked(monkeypatch):
 @needs_warp
 def test_on_a_gpu_warp_warns_it_is_not_deterministic_and_refuses_jax_graphs(monkeypatch):
     monkeypatch.setattr(jax, "default_backend", lambda: "gpu")
+    monkeypatch.delenv(rollout.WARP_GRAPH_ENV, raising=False)
+    with pytest.warns(rollout.NondeterminismWarning, match="not deterministic") as seen:
+        rollout.make_mjx_model(Config(impl="warp"))
+    assert "asks Warp" not in str(seen[0].message)
     monkeypatch.setenv(rollout.WARP_GRAPH_ENV, "jax")
     with pytest.warns(rollout.NondeterminismWarning, match="impl='jax' for reproducible"), \
             pytest.raises(ValueError, match="does not run inside a trial's lax.scan on a GPU"):
@@ -75,6 +80,12 @@ def test_the_warp_deterministic_switch_reaches_mjx_warps_kernel_modules():
                          check=True).stdout.split("\n")[-2]
     count, modes = out.split(" ", 1)
     assert int(count) > 10 and modes == "[1]"     # every module: RUN_TO_RUN
+    # too late once MJX is imported, and a value that is not 0 or 1: clear errors, not no effect
+    for code, env["MJX_QUAD_WARP_DETERMINISTIC"], msg in (
+            ("from mujoco import mjx; import mjx_quad", "1", "must act before mujoco.mjx"),
+            ("import mjx_quad", "yes", "use 1 .on. or 0 .off.")):
+        p = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True)
+        assert p.returncode != 0 and re.search(msg, p.stderr), p.stderr[-500:]
 
 
 @pytest.fixture(scope="module")
@@ -135,7 +146,7 @@ def test_warp_evolution_is_reproducible_and_a_sweep_gives_each_run_its_own():
 
 SHARDED_WARP = """
 import json, sys
-sys.path.insert(0, {tests!r})
+sys.path.insert(0, {root!r}); sys.path.insert(0, {tests!r})
 import dataclasses, jax
 from conftest import TINY
 from mjx_quad.sweep import evolve_runs, run_configs
@@ -151,7 +162,8 @@ print(json.dumps([[r.history["best"].tolist() for r in rs] for rs in (both, one)
 def test_a_warp_sweep_sharded_over_two_devices_equals_one_device():
     env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=2",
                JAX_PLATFORMS="cpu")
-    code = SHARDED_WARP.format(tests=os.path.dirname(__file__))
+    tests = os.path.dirname(os.path.abspath(__file__))
+    code = SHARDED_WARP.format(root=os.path.dirname(tests), tests=tests)
     p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env,
                        timeout=600)
     assert p.returncode == 0, p.stderr[-2000:]
