@@ -25,7 +25,7 @@ import numpy as np  # noqa: E402
 from mujoco import mjx  # noqa: E402
 
 from mjx_quad import Config, body, ga, rollout, sweep  # noqa: E402
-from mjx_quad.cli import parse_value  # noqa: E402
+from mjx_quad.cli import parse_assignments  # noqa: E402
 from mjx_quad.config import TIMESTEP  # noqa: E402
 
 
@@ -112,8 +112,7 @@ def main():
     ap.add_argument("--set", action="append", default=[], help="Config field=value")
     ap.add_argument("--record", action="store_true")
     a = ap.parse_args()
-    over = {k: parse_value(v) for k, v in (s.split("=", 1) for s in a.set)}
-    cfg = Config(**over)
+    cfg = Config(**parse_assignments(a.set))
     threads = os.cpu_count()
     dev = jax.devices()[0]
     rows = []

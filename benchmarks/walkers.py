@@ -24,7 +24,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 from mjx_quad import Result, analysis, preset, replay  # noqa: E402
-from mjx_quad.cli import parse_value  # noqa: E402
+from mjx_quad.cli import parse_assignments, parse_value  # noqa: E402
 from mjx_quad.sweep import champions, evolve_runs, grid_points, run_configs  # noqa: E402
 
 TORSO = 0.30
@@ -50,7 +50,7 @@ def main() -> None:
     ap.add_argument("--engines", action="store_true", help="compare each champion's mean "
                     "distance on MJX and on the C engine over the same 32 perturbed re-trials")
     a = ap.parse_args()
-    over = _assignments(a.set)
+    over = parse_assignments(a.set)
     grid = {k: [parse_value(x) for x in v.split(",")] for k, v in (g.split("=", 1) for g in a.grid)}
     cfg = preset(a.preset, generations=a.generations, **over)
     configs = run_configs(cfg, range(a.seeds), grid)
@@ -65,7 +65,7 @@ def main() -> None:
     if a.out and not a.load:
         for i, r in enumerate(results):
             r.save(Path(a.out) / f"run{i:03d}-seed{r.config.seed}")
-    judge = _assignments(a.judge_set)
+    judge = parse_assignments(a.judge_set)
     if judge:
         results = [dataclasses.replace(r, config=dataclasses.replace(r.config, **judge))
                    for r in results]
@@ -105,11 +105,6 @@ def main() -> None:
               f"{np.median([champs[i]['retrial']['mean'] for i in runs]):.3f} m; population mean "
               "fitness over seeds at generations "
               + ", ".join(f"{m + 1}: {means[m]:.3f}" for m in marks))
-
-
-def _assignments(items: list[str]) -> dict:
-    """Config overrides from FIELD=VALUE arguments, values parsed as the CLI parses them."""
-    return {k: parse_value(v) for k, v in (s.split("=", 1) for s in items)}
 
 
 GAIT_COLUMNS = ("gait (feet; legs)", "time each foot is down", "torso height mean (m)",

@@ -79,6 +79,17 @@ def parse_value(text: str):
     return tuple(v) if isinstance(v, list) else v
 
 
+def parse_assignments(items) -> dict:
+    """`--set` items, FIELD=VALUE each, as {field: parsed value}."""
+    out = {}
+    for item in items:
+        if "=" not in item:
+            raise ConfigError(f"--set expects FIELD=VALUE, got {item!r}")
+        k, v = item.split("=", 1)
+        out[k.strip()] = parse_value(v.strip())
+    return out
+
+
 def _usage_error(command: str, message: str):
     """argparse's error, as one line (argparse prints the usage too) and exit status 2."""
     name = f"mjx-quad {command}".strip()
@@ -95,11 +106,7 @@ def _config(args, base=None):
         v = getattr(args, name)
         if v is not None:
             overrides[name] = v
-    for item in args.set:
-        if "=" not in item:
-            raise ConfigError(f"--set expects FIELD=VALUE, got {item!r}")
-        k, v = item.split("=", 1)
-        overrides[k.strip()] = parse_value(v.strip())
+    overrides.update(parse_assignments(args.set))
     from mjx_quad.config import Config
     known = {f.name for f in dataclasses.fields(Config)}
     bad = sorted(set(overrides) - known)
