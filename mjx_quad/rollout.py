@@ -61,8 +61,9 @@ def sample_perturbation(key, batch: int, angle, velocity, friction) -> Perturbat
 # the program: MJX-Warp sizes its contact buffers for all of them at once.
 RUNS_AXIS = "runs"
 
-# The native model behind each MJX-Warp model made here: MJX-Warp builds its Data from an
-# MjModel, sized for the whole batch. Keyed by id, holding the MJX model so the id stays its own.
+# For each MJX-Warp model made here: (the MJX model, so the id stays its own; the native model,
+# from which MJX-Warp builds a Data sized for the whole batch; MJX-JAX's contact slots and
+# constraint rows for one robot). Keyed by id.
 _WARP_NATIVE: dict[int, tuple] = {}
 
 # MJX-Warp's CUDA-graph capture mode (warp.JaxCallableGraphMode), a speed setting with the same
@@ -118,7 +119,8 @@ def make_mjx_model(cfg, mj_model=None):
     capped = int(OverflowType.ITERATIONS | OverflowType.LS_ITERATIONS)
     quiet = int(mx.opt._impl.warn_overflow) & ~capped
     mx = mx.replace(opt=mx.opt.replace(_impl=mx.opt._impl.replace(warn_overflow=quiet)))
-    _WARP_NATIVE[id(mx)] = (mx, m)
+    room = mjx.make_data(m)   # MJX-JAX's, for one robot
+    _WARP_NATIVE[id(mx)] = (mx, m, room._impl.contact.dist.shape[0], room._impl.efc_J.shape[0])
     return mx
 
 
@@ -130,14 +132,12 @@ def initial_data(cfg, mx, batch: int):
         return mjx.make_data(mx)
     if id(mx) not in _WARP_NATIVE:
         raise ValueError("an impl='warp' model must come from rollout.make_mjx_model")
-    m = _WARP_NATIVE[id(mx)][1]
+    _, m, contacts, rows = _WARP_NATIVE[id(mx)]
     try:
         robots = batch * jax.lax.axis_size(RUNS_AXIS)
     except NameError:   # not inside a sweep's vmap over runs
         robots = batch
-    room = mjx.make_data(m)
-    return mjx.make_data(m, impl="warp", naconmax=robots * room._impl.contact.dist.shape[0],
-                         njmax=room._impl.efc_J.shape[0])
+    return mjx.make_data(m, impl="warp", naconmax=robots * contacts, njmax=rows)
 
 
 def _trial(cfg, mx, phys, d0, genome, pert_qpos, pert_qvel, friction_scale):
