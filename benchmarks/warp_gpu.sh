@@ -4,7 +4,11 @@
 #   call 1, carry [".whl", ".warpa"]:  bash benchmarks/warp_gpu.sh first  'CMD; CMD ...'
 #   call 2 at once (30 s idle window), carry [".warpb"]:  bash benchmarks/warp_gpu.sh second 'CMD ...'
 # `first` installs the wheels into /tmp/site and stages Warp's first part, then runs the commands
-# (MJX-JAX work, e.g. a baseline); `second` unpacks Warp into /tmp/site and runs the commands.
+# (MJX-JAX work, e.g. a baseline); `second` unpacks Warp into /tmp/site and runs the commands;
+# `again` (a later call on that machine, nothing carried) runs more commands there.
+# A/B runs: `bash benchmarks/ab_tree.sh REV` packs an earlier commit into .ab/ (carry it too);
+# each stage then unpacks it at /tmp/old, with this tree's benchmarks/kernels.py, so a command
+# can run `cd /tmp/old && python benchmarks/...` against the same machine's current figures.
 # Each command's output goes to $OUT/NN.txt (the device tool returns $OUT; at most 8 files).
 set -u
 stage=${1:?first or second}; cmds=${2:-}
@@ -19,8 +23,14 @@ case "$stage" in
     test -d /tmp/wparts || { echo "no staged part: not the machine of call 1"; exit 3; }
     cat /tmp/wparts/part.* .warpb/part.* | xz -dc | tar x -C /tmp/site || exit 4
     python3 -c "import warp; print('warp', warp.__version__)" || exit 7 ;;
-  *) echo "usage: $0 first|second 'COMMANDS'"; exit 2 ;;
+  again)
+    python3 -c "import warp; print('warp', warp.__version__)" || exit 7 ;;
+  *) echo "usage: $0 first|second|again 'COMMANDS'"; exit 2 ;;
 esac
+if [ -f .ab/old.tar.gz ] && [ ! -d /tmp/old ]; then
+  mkdir -p /tmp/old && tar xzf .ab/old.tar.gz -C /tmp/old && cp benchmarks/kernels.py /tmp/old/benchmarks/
+  cat .ab/REV 2>/dev/null
+fi
 n=0
 IFS=';' read -ra list <<< "$cmds"
 for c in "${list[@]}"; do

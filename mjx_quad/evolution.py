@@ -293,7 +293,10 @@ def build_result(cfg: Config, s: GAState, history: dict, fragility: dict, timing
 
 
 def summarize_distances(d: np.ndarray, unstable: np.ndarray, angle: float) -> dict:
-    return {"distances": d.tolist(), "mean": float(d.mean()), "std": float(d.std()),
+    """Re-trial distances and their summary; "std" is the sample standard deviation (ddof 1), as
+    in `analysis.summarize`."""
+    return {"distances": d.tolist(), "mean": float(d.mean()),
+            "std": float(d.std(ddof=1)) if d.size > 1 else 0.0,
             "min": float(d.min()), "max": float(d.max()), "unstable": int(unstable.sum()),
             "angle": angle}
 

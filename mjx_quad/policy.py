@@ -145,16 +145,21 @@ def network_inputs(cfg, s: Senses) -> jax.Array:
     return jnp.concatenate(cols)[None]
 
 
+def _layer(x: jax.Array, w: jax.Array) -> jax.Array:
+    """tanh(x @ w) over the trailing axes, as products and a sum rather than a matrix product: a
+    step's few tiny layers then fuse into elementwise kernels instead of launching GEMMs."""
+    return jnp.tanh(jnp.sum(x[..., :, None] * w, axis=-2))
+
+
 def act(cfg, c: Controller, x: jax.Array) -> tuple[jax.Array, jax.Array]:
     """Target joint velocities (8,) and the raw network outputs, from inputs `x`."""
     if cfg.symmetry == "two_networks":
-        w_in, w_out = c.w_in[LEG_NET], c.w_out[LEG_NET]            # (4, n_in, h), (4, h, 2)
-        hid = jnp.tanh(jnp.einsum("li,lih->lh", x, w_in))           # (4, h)
-        out = jnp.tanh(jnp.einsum("lh,lho->lo", hid, w_out))        # (4, 2)
+        # legs in LEG_NET order: FL, FR on net 0, RL, RR on net 1, as (net, leg of the pair)
+        xs = x.reshape(2, 2, -1)
+        out = _layer(_layer(xs, c.w_in[:, None]), c.w_out[:, None]).reshape(4, -1)   # (4, 2)
         targets = out.reshape(8)
     else:
-        hid = jnp.tanh(x[0] @ c.w_in[0])
-        out = jnp.tanh(hid @ c.w_out[0])                            # (8,) or (4,)
+        out = _layer(_layer(x[0], c.w_in[0]), c.w_out[0])                  # (8,) or (4,)
         targets = out if cfg.symmetry == "single" else out[jnp.array([0, 1, 0, 1, 2, 3, 2, 3])]
     return targets * cfg.max_joint_speed, out
 

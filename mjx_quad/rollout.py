@@ -140,12 +140,25 @@ def initial_data(cfg, mx, batch: int):
     return mjx.make_data(m, impl="warp", naconmax=robots * contacts, njmax=rows)
 
 
+def loop_inputs(m):
+    """`m` with its JAX arrays behind an optimization barrier, for use inside a scan over steps.
+    XLA otherwise sinks the model's constants into the loop body, where each constant of one
+    repeated value becomes a broadcast kernel launched every step (MJX-Warp: 19 of a raw step's 45
+    XLA fusions on the CPU; see benchmarks/kernels.py). Same arithmetic, fewer launches."""
+    leaves, tree = jax.tree.flatten(m)
+    at = [i for i, x in enumerate(leaves) if isinstance(x, jax.Array)]
+    for i, x in zip(at, jax.lax.optimization_barrier([leaves[i] for i in at])):
+        leaves[i] = x
+    return jax.tree.unflatten(tree, leaves)
+
+
 def _trial(cfg, mx, phys, d0, genome, pert_qpos, pert_qvel, friction_scale):
     """One robot, one trial (vmapped by `simulate`), from `d0` (`initial_data`)."""
     if cfg.perturb_friction > 0:
         m = body.apply_physics(mx, phys, friction_scale)
     else:
         m = body.apply_physics(mx, phys)
+    m = loop_inputs(m)
     qpos0, qvel0 = body.start_pose(cfg.task)
     qpos0 = jnp.asarray(qpos0, jnp.float32).at[7:15].add(pert_qpos)
     qvel0 = jnp.asarray(qvel0, jnp.float32).at[6:14].add(pert_qvel)

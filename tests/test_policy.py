@@ -87,3 +87,18 @@ def test_tilt_sensor_reads_gravity():
     s = policy.sense(cfg, jnp.asarray(qpos), jnp.zeros(14), jnp.array([0., 0., -9.81]),
                      jnp.ones(4), 0.2, 1.0)
     np.testing.assert_allclose(np.asarray(s.up[:2]), [np.sin(a), 0.0], atol=1e-6)
+
+
+@pytest.mark.parametrize("symmetry", ["two_networks", "single", "shared_outputs"])
+def test_networks_are_tanh_matrix_products_per_leg(symmetry):
+    """The fused elementwise layers compute each leg's tanh(tanh(x W_in) W_out), with FL and FR
+    on the front network and RL and RR on the rear one (checked against float64 matmuls)."""
+    cfg = Config(symmetry=symmetry, inputs="full" if symmetry == "two_networks" else "minimal")
+    g, c = controller(cfg=cfg, seed=3)
+    rows = 4 if symmetry == "two_networks" else 1
+    x = np.random.default_rng(4).normal(size=(rows, cfg.num_inputs))
+    _, out = policy.act(cfg, c, jnp.asarray(x, jnp.float32))
+    w_in, w_out = np.asarray(c.w_in, np.float64), np.asarray(c.w_out, np.float64)
+    nets = policy.LEG_NET if symmetry == "two_networks" else [0]
+    want = np.stack([np.tanh(np.tanh(x[r] @ w_in[n]) @ w_out[n]) for r, n in enumerate(nets)])
+    np.testing.assert_allclose(np.asarray(out).reshape(want.shape), want, atol=2e-6)

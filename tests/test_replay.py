@@ -23,7 +23,9 @@ def test_native_policy_is_rollouts_policy(tiny_result):
                                                    grav, phys.friction, phys.strength)
     c = policy.decode(TINY, jnp.asarray(g))
     want = policy.control(TINY, c, 37 * 0.005, qpos, qvel, grav, phys.friction, phys.strength)
-    np.testing.assert_array_equal(np.asarray(u[0]), np.asarray(want))
+    # the same functions, compiled in another context (vmapped and jitted against op by op): the
+    # network sums may round apart by an ulp
+    np.testing.assert_allclose(np.asarray(u[0]), np.asarray(want), rtol=1e-6, atol=1e-6)
     assert x.shape == (1, 4, TINY.num_inputs) and out.shape == (1, 4, 2) and osc.shape == (1, 4)
 
 

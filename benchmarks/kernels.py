@@ -1,0 +1,128 @@
+"""Kernels a time step: counts the device operations XLA compiled into one trip of the scan over
+time steps (the rollout's, and raw `mjx.step`'s), by opcode, from the optimised HLO. At a small
+batch a step is bound by launches, not arithmetic, so this count is what a latency lever must cut.
+A nested loop (the solver's iterations, MJX-JAX) is counted once and listed with its trip count
+when XLA knows it ("?" when data-dependent). Prints one markdown table.
+
+    python benchmarks/kernels.py --batch 30 [--set impl=warp]
+"""
+
+import argparse
+import collections
+import dataclasses
+import re
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+import jax  # noqa: E402
+import jax.numpy as jnp  # noqa: E402
+from mujoco import mjx  # noqa: E402
+
+from mjx_quad import Config, body, ga, rollout  # noqa: E402
+from mjx_quad.cli import parse_assignments  # noqa: E402
+from mjx_quad.config import TIMESTEP  # noqa: E402
+
+STEPS = 7   # a trip count no other loop of a step has, to find the scan over steps
+FREE = {"parameter", "get-tuple-element", "tuple", "constant", "bitcast", "while", "call",
+        "conditional", "after-all", "partition-id", "replica-id", "opt-barrier"}
+_COMP = re.compile(r"^(?:ENTRY )?%(\S+) .*\{$")
+_INST = re.compile(r"^\s+(?:ROOT )?%\S+ = .*? ([a-z][a-z0-9\-]*)\(")
+
+
+def computations(hlo: str) -> dict[str, list[str]]:
+    comps, name = {}, None
+    for line in hlo.splitlines():
+        m = _COMP.match(line)
+        if m:
+            name = m.group(1)
+            comps[name] = []
+        elif name is not None and line.strip() == "}":
+            name = None
+        elif name is not None:
+            comps[name].append(line)
+    return comps
+
+
+def trips(line: str) -> str:
+    m = re.search(r'"known_trip_count":\{"n":"(\d+)"\}', line)
+    return m.group(1) if m else "?"
+
+
+def census(comps, name, depth=0):
+    """(opcode counts of computation `name`, [(depth, trips, counts) of nested loops])."""
+    counts, loops = collections.Counter(), []
+    for line in comps[name]:
+        m = _INST.match(line)
+        if not m:
+            continue
+        op = m.group(1)
+        if op == "while":
+            body_name = re.search(r"body=%([^,\s]+)", line).group(1)
+            c, sub = census(comps, body_name, depth + 1)
+            loops.append((depth + 1, trips(line), c))
+            loops.extend(sub)
+        elif op not in FREE:
+            counts["custom-call" if op == "custom-call" else op] += 1
+    return counts, loops
+
+
+def step_loop(hlo: str):
+    comps = computations(hlo)
+    for lines in comps.values():
+        for line in lines:
+            if " while(" in line and trips(line) == str(STEPS):
+                return comps, re.search(r"body=%([^,\s]+)", line).group(1)
+    raise RuntimeError("no loop over time steps found in the compiled program")
+
+
+def describe(counts) -> str:
+    return ", ".join(f"{op} {n}" for op, n in counts.most_common())
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--batch", type=int, default=30)
+    ap.add_argument("--set", action="append", default=[], help="Config field=value")
+    a = ap.parse_args()
+    cfg = dataclasses.replace(Config(**parse_assignments(a.set)), trial_seconds=STEPS * TIMESTEP)
+    mx = rollout.make_mjx_model(cfg)
+    b = a.batch
+    g = jnp.tile(ga.init_population(cfg, jax.random.PRNGKey(0)), (b // cfg.population + 1, 1))[:b]
+    phys = body.physics_from_config(cfg)
+    roll = jax.jit(lambda g: rollout.simulate(cfg, mx, phys, g, rollout.no_perturbation(b)).distance)
+    d0 = rollout.initial_data(cfg, mx, b)
+    qpos0, _ = body.start_pose("walk")
+    q = jnp.broadcast_to(jnp.asarray(qpos0, jnp.float32), (b, qpos0.size))
+
+    def raw(hide):
+        @jax.jit
+        def run(q):
+            def one(q):
+                m = rollout.loop_inputs(mx) if hide else mx
+                d = d0.replace(qpos=q, ctrl=jnp.full((8,), 0.5))
+                return jax.lax.scan(lambda d, _: (mjx.step(m, d), None), d, None,
+                                    length=STEPS)[0].qpos
+            return jax.vmap(one)(q)
+        return run
+
+    dev = jax.devices()[0]
+    print(f"{dev.device_kind} ({dev.platform}), impl {cfg.impl}, batch {b}, "
+          f"solver {cfg.solver_iterations}/{cfg.ls_iterations}\n")
+    print("| program | kernels in a step's loop body | nested loops (trips: kernels) |")
+    print("|---|---|---|")
+    programs = [("raw mjx.step", raw(False), q), ("rollout", roll, g)]
+    if hasattr(rollout, "loop_inputs"):
+        programs.insert(1, ("raw, model as loop input (`rollout.loop_inputs`)", raw(True), q))
+    for label, fn, arg in programs:
+        comps, body_name = step_loop(fn.lower(arg).compile().as_text())
+        counts, loops = census(comps, body_name)
+        nested = "; ".join(f"{'  ' * (d - 1)}x{t}: {sum(c.values())} ({describe(c)})"
+                           for d, t, c in loops) or "none"
+        print(f"| {label} | {sum(counts.values())} ({describe(counts)}) | {nested} |")
+
+
+if __name__ == "__main__":
+    main()
