@@ -97,13 +97,13 @@ def main():
     qpos0, _ = body.start_pose("walk")
     q = jnp.broadcast_to(jnp.asarray(qpos0, jnp.float32), (b, qpos0.size))
 
-    def raw(hide):
+    def raw(hide=False, step=mjx.step):
         @jax.jit
         def run(q):
             def one(q):
                 m = rollout.loop_inputs(mx) if hide else mx
                 d = d0.replace(qpos=q, ctrl=jnp.full((8,), 0.5))
-                return jax.lax.scan(lambda d, _: (mjx.step(m, d), None), d, None,
+                return jax.lax.scan(lambda d, _: (step(m, d), None), d, None,
                                     length=STEPS)[0].qpos
             return jax.vmap(one)(q)
         return run
@@ -113,9 +113,16 @@ def main():
           f"solver {cfg.solver_iterations}/{cfg.ls_iterations}\n")
     print("| program | kernels in a step's loop body | nested loops (trips: kernels) |")
     print("|---|---|---|")
-    programs = [("raw mjx.step", raw(False), q), ("rollout", roll, g)]
+    programs = [("raw mjx.step", raw(), q), ("rollout", roll, g)]
     if hasattr(rollout, "loop_inputs"):
-        programs.insert(1, ("raw, model as loop input (`rollout.loop_inputs`)", raw(True), q))
+        programs.insert(1, ("raw, model as loop input (`rollout.loop_inputs`)", raw(hide=True), q))
+    try:
+        from mjx_quad import solver_loop
+        if cfg.impl == "jax":
+            programs.insert(1, ("raw, fixed solver trips (`solver_loop.step`)",
+                                raw(step=solver_loop.step), q))
+    except ImportError:   # an older tree (A/B runs)
+        pass
     for label, fn, arg in programs:
         comps, body_name = step_loop(fn.lower(arg).compile().as_text())
         counts, loops = census(comps, body_name)

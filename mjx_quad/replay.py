@@ -30,7 +30,7 @@ import mujoco
 import numpy as np
 from mujoco import mjx
 
-from mjx_quad import body, policy, rollout
+from mjx_quad import body, policy, rollout, solver_loop
 from mjx_quad.config import TIMESTEP
 
 ENGINES = ("native", "mjx")
@@ -257,7 +257,9 @@ MJX_BATCH = 16   # MJX re-trials run in batches of this size (padded), so one co
 def _mjx_trial(cfg, mx, phys, legs, record, d0, genome, pert_qpos, pert_qvel, friction_scale):
     """`rollout._trial` (one robot; vmapped) with the friction scale always applied, that also
     returns the per-step record when `record`. Checked against rollout in tests/test_replay.py."""
-    m = rollout.loop_inputs(body.apply_physics(mx, phys, friction_scale))
+    m = body.apply_physics(mx, phys, friction_scale)
+    if cfg.impl == "warp":
+        m = rollout.loop_inputs(m)
     qpos0, qvel0 = body.start_pose(cfg.task)
     qpos0 = jnp.asarray(qpos0, jnp.float32).at[7:15].add(pert_qpos)
     qvel0 = jnp.asarray(qvel0, jnp.float32).at[6:14].add(pert_qvel)
@@ -267,7 +269,7 @@ def _mjx_trial(cfg, mx, phys, legs, record, d0, genome, pert_qpos, pert_qvel, fr
     def step(d, i):
         u, osc, x, out = _policy_record(cfg, genome, i, d.qpos, d.qvel, grav, phys.friction,
                                         phys.strength)
-        d2 = mjx.step(m, d.replace(ctrl=u))
+        d2 = solver_loop.step(m, d.replace(ctrl=u))
         if not record:
             return d2, None
         # d2's kinematics are those of the state d

@@ -21,7 +21,7 @@ import jax
 import jax.numpy as jnp
 from mujoco import mjx
 
-from mjx_quad import body, policy
+from mjx_quad import body, policy, solver_loop
 from mjx_quad.config import TIMESTEP
 from mjx_quad.pytree import pytree_dataclass
 
@@ -143,8 +143,10 @@ def initial_data(cfg, mx, batch: int):
 def loop_inputs(m):
     """`m` with its JAX arrays behind an optimization barrier, for use inside a scan over steps.
     XLA otherwise sinks the model's constants into the loop body, where each constant of one
-    repeated value becomes a broadcast kernel launched every step (MJX-Warp: 19 of a raw step's 45
-    XLA fusions on the CPU; see benchmarks/kernels.py). Same arithmetic, fewer launches."""
+    repeated value becomes a broadcast kernel launched every step: MJX-Warp's rollout has 71 XLA
+    kernels a step with it, 91 without (H100, batch 30; benchmarks/kernels.py), though only 1-3%
+    faster. MJX-JAX gets more kernels with it on a GPU (XLA no longer folds the constants into
+    fusions), so only MJX-Warp's trials use it."""
     leaves, tree = jax.tree.flatten(m)
     at = [i for i, x in enumerate(leaves) if isinstance(x, jax.Array)]
     for i, x in zip(at, jax.lax.optimization_barrier([leaves[i] for i in at])):
@@ -158,7 +160,8 @@ def _trial(cfg, mx, phys, d0, genome, pert_qpos, pert_qvel, friction_scale):
         m = body.apply_physics(mx, phys, friction_scale)
     else:
         m = body.apply_physics(mx, phys)
-    m = loop_inputs(m)
+    if cfg.impl == "warp":
+        m = loop_inputs(m)
     qpos0, qvel0 = body.start_pose(cfg.task)
     qpos0 = jnp.asarray(qpos0, jnp.float32).at[7:15].add(pert_qpos)
     qvel0 = jnp.asarray(qvel0, jnp.float32).at[6:14].add(pert_qvel)
@@ -172,7 +175,7 @@ def _trial(cfg, mx, phys, d0, genome, pert_qpos, pert_qvel, friction_scale):
         d, height_sum = carry
         u = policy.control(cfg, ctrl, i * TIMESTEP, d.qpos, d.qvel, grav, phys.friction,
                            phys.strength)
-        d = mjx.step(m, d.replace(ctrl=u))
+        d = solver_loop.step(m, d.replace(ctrl=u))
         height_sum = height_sum + jnp.where(i >= half, d.qpos[2], 0.0)
         return (d, height_sum), None
 

@@ -36,6 +36,35 @@ def test_unrolled_scan_simulates_the_same_trials(genomes):
     np.testing.assert_allclose(run(dataclasses.replace(short, unroll=4)), run(short), atol=1e-5)
 
 
+def test_fixed_trip_solver_loop_is_mjx_while_loop(genomes):
+    """`solver_loop.step` traces MJX-JAX's data-dependent solver loop as a fixed-trip scan (no
+    host sync a step on a GPU) and simulates the same trials bit for bit."""
+    from mujoco import mjx
+    from mjx_quad import solver_loop
+    mx = rollout.make_mjx_model(TINY)
+    d = mjx.make_data(mx)
+    loops = lambda step: [str(jax.make_jaxpr(lambda d: step(mx, d))(d)).count(f" {p}[")
+                          for p in ("while", "scan")]
+    assert solver_loop.INSTALLED
+    assert loops(mjx.step) == [1, 1] and loops(solver_loop.step) == [0, 2]
+    big = jnp.asarray(genomes.copy() * 6.0)       # vigorous: contacts and saturated servos
+    short = dataclasses.replace(TINY, trial_seconds=0.2)
+    run = lambda: np.asarray(jax.jit(lambda g: rollout.simulate(
+        short, mx, body.physics_from_config(short), g,
+        rollout.no_perturbation(g.shape[0])).distance)(big))
+    fixed = run()
+    plain = solver_loop.step
+    try:
+        solver_loop.step = mjx.step
+        np.testing.assert_array_equal(run(), fixed)
+    finally:
+        solver_loop.step = plain
+    assert np.abs(fixed).max() > 1e-4
+    with pytest.raises(ValueError, match="n >= 1"):
+        with solver_loop.fixed_trips(0):
+            pass
+
+
 def test_evaluate_matches_fitness_definition(genomes):
     f = evaluate(TINY, genomes)
     assert f.shape == (6,) and np.all(f >= 0) and np.all(np.isfinite(f))

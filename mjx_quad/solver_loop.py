@@ -1,0 +1,95 @@
+"""MJX-JAX's constraint-solver loop with a fixed trip count.
+
+MJX-JAX runs a step's solver iterations in a `lax.while_loop` whose exit depends on the data (the
+iteration cap, or convergence). On a GPU such a loop copies its condition back to the host on
+every trip, a device-to-host sync inside each time step. Inside `fixed_trips(n)` that loop is
+traced instead as a scan of exactly n trips, each applying the body only where the condition still
+holds: the same iterations on the same values as a vmapped `while_loop` (which also runs the body
+for every robot and keeps the finished ones), with no sync. n must bound the loop: MJX's condition
+stops it after `Model.opt.iterations` trips, which `step` passes.
+
+MJX's solver is reached through `mujoco.mjx._src.solver`, a private module: its `jax` name is
+replaced by a forwarder that changes only `lax.while_loop`, and only inside `fixed_trips`. If a
+future MJX moves that loop, `step` falls back to the plain `mjx.step` (same results, slower).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import threading
+
+import jax
+import jax.numpy as jnp
+from mujoco import mjx
+
+_state = threading.local()
+
+
+def _masked_scan(cond_fun, body_fun, init_val, trips: int):
+    def trip(val, _):
+        go = cond_fun(val)
+        new = body_fun(val)
+        return jax.tree.map(lambda a, b: jnp.where(go, a, b), new, val), None
+    return jax.lax.scan(trip, init_val, None, length=trips)[0]
+
+
+class _Lax:
+    """`jax.lax`, but for `while_loop` inside `fixed_trips`."""
+
+    def __getattr__(self, name):
+        return getattr(jax.lax, name)
+
+    @staticmethod
+    def while_loop(cond_fun, body_fun, init_val):
+        trips = getattr(_state, "trips", None)
+        if trips is None:
+            return jax.lax.while_loop(cond_fun, body_fun, init_val)
+        return _masked_scan(cond_fun, body_fun, init_val, trips)
+
+
+class _Jax:
+    """`jax`, with `_Lax` for `lax`."""
+
+    lax = _Lax()
+
+    def __getattr__(self, name):
+        return getattr(jax, name)
+
+
+def _install() -> bool:
+    try:
+        from mujoco.mjx._src import solver
+    except ImportError:
+        return False
+    if isinstance(getattr(solver, "jax", None), _Jax):
+        return True
+    if getattr(solver, "jax", None) is not jax or not callable(getattr(solver, "solve", None)):
+        return False
+    solver.jax = _Jax()
+    return True
+
+
+INSTALLED = _install()
+
+
+@contextlib.contextmanager
+def fixed_trips(n: int):
+    """While tracing inside this context, MJX-JAX's solver loop is a masked scan of `n` trips."""
+    if n < 1:
+        raise ValueError(f"fixed_trips needs n >= 1, got {n}")
+    before = getattr(_state, "trips", None)
+    _state.trips = int(n)
+    try:
+        yield
+    finally:
+        _state.trips = before
+
+
+def step(m, d):
+    """`mjx.step`, with MJX-JAX's solver loop as a fixed-trip scan (MJX-Warp: unchanged)."""
+    iterations = getattr(m.opt, "iterations", None)
+    jax_impl = isinstance(getattr(m.opt, "_impl", None), getattr(mjx, "OptionJAX", ()))
+    if not (INSTALLED and jax_impl and isinstance(iterations, int) and iterations >= 2):
+        return mjx.step(m, d)   # MJX-Warp, or a solver without the loop (1 iteration)
+    with fixed_trips(iterations):
+        return mjx.step(m, d)
