@@ -111,8 +111,9 @@ def make_mjx_model(cfg, mj_model=None):
         warnings.warn("impl='warp' on a GPU is not deterministic: Warp's kernels sum with atomics, "
                       "so the same config and seed give another run each time (measured: a "
                       "walker's trial moved by up to 0.15 m of 3.4 m). "
-                      + ("MJX_QUAD_WARP_DETERMINISTIC=1 asks Warp for deterministic atomics; "
-                         "whether that makes MJX-Warp repeat is not measured yet. " if asked else "")
+                      + ("MJX_QUAD_WARP_DETERMINISTIC=1 (Warp's deterministic atomics) does not "
+                         "make it repeat either (measured, H100: trials up to 1.16 m apart). "
+                         if asked else "")
                       + "Use impl='jax' for reproducible runs", NondeterminismWarning, stacklevel=2)
     mx = mjx.put_model(m, impl="warp", graph_mode=_warp_graph_mode(on_gpu))
     # a solve that stops at the iteration cap is the setting, as in MJX-JAX, not an overflow
