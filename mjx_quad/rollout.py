@@ -145,8 +145,8 @@ def loop_inputs(m):
     """`m` with its JAX arrays behind an optimization barrier, for use inside a scan over steps.
     XLA otherwise sinks the model's constants into the loop body, where each constant of one
     repeated value becomes a broadcast kernel launched every step: MJX-Warp's rollout has 71 XLA
-    kernels a step with it, 91 without (H100, batch 30; benchmarks/kernels.py), though only 1-3%
-    faster. MJX-JAX gets more kernels with it on a GPU (XLA no longer folds the constants into
+    kernels a step with it, 91 without (H100, batch 30; benchmarks/kernels.py); with the
+    elementwise networks that came with it, 1-3% faster. MJX-JAX gets more kernels with it on a GPU (XLA no longer folds the constants into
     fusions), so only MJX-Warp's trials use it."""
     leaves, tree = jax.tree.flatten(m)
     at = [i for i, x in enumerate(leaves) if isinstance(x, jax.Array)]
