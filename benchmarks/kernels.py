@@ -65,7 +65,7 @@ def census(comps, name, depth=0):
             loops.append((depth + 1, trips(line), c))
             loops.extend(sub)
         elif op not in FREE:
-            counts["custom-call" if op == "custom-call" else op] += 1
+            counts[op] += 1
     return counts, loops
 
 
@@ -114,7 +114,7 @@ def main():
     print("| program | kernels in a step's loop body | nested loops (trips: kernels) |")
     print("|---|---|---|")
     programs = [("raw mjx.step", raw(), q), ("rollout", roll, g)]
-    if hasattr(rollout, "loop_inputs"):
+    if hasattr(rollout, "loop_inputs") and cfg.impl == "warp":   # MJX-JAX's: a no-op
         programs.insert(1, ("raw, model as loop input (`rollout.loop_inputs`)", raw(hide=True), q))
     try:
         from mjx_quad import solver_loop

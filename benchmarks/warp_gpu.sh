@@ -12,7 +12,7 @@
 # can run `cd /tmp/old && python benchmarks/...` against the same machine's current figures.
 # Each command's output goes to $OUT/NN.txt (the device tool returns $OUT; at most 8 files).
 set -u
-stage=${1:?first or second}; cmds=${2:-}
+stage=${1:?first, second, again or jax}; cmds=${2:-}
 export PYTHONPATH=/tmp/site:$PWD PYTHONUNBUFFERED=1 MUJOCO_GL=${MUJOCO_GL:-disable}
 case "$stage" in
   first|jax)

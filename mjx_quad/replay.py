@@ -257,9 +257,7 @@ MJX_BATCH = 16   # MJX re-trials run in batches of this size (padded), so one co
 def _mjx_trial(cfg, mx, phys, legs, record, d0, genome, pert_qpos, pert_qvel, friction_scale):
     """`rollout._trial` (one robot; vmapped) with the friction scale always applied, that also
     returns the per-step record when `record`. Checked against rollout in tests/test_replay.py."""
-    m = body.apply_physics(mx, phys, friction_scale)
-    if cfg.impl == "warp":
-        m = rollout.loop_inputs(m)
+    m = rollout.loop_inputs(body.apply_physics(mx, phys, friction_scale))
     qpos0, qvel0 = body.start_pose(cfg.task)
     qpos0 = jnp.asarray(qpos0, jnp.float32).at[7:15].add(pert_qpos)
     qvel0 = jnp.asarray(qvel0, jnp.float32).at[6:14].add(pert_qvel)

@@ -142,12 +142,15 @@ def initial_data(cfg, mx, batch: int):
 
 
 def loop_inputs(m):
-    """`m` with its JAX arrays behind an optimization barrier, for use inside a scan over steps.
-    XLA otherwise sinks the model's constants into the loop body, where each constant of one
-    repeated value becomes a broadcast kernel launched every step: MJX-Warp's rollout has 71 XLA
-    kernels a step with it, 91 without (H100, batch 30; benchmarks/kernels.py); with the
-    elementwise networks that came with it, 1-3% faster. MJX-JAX gets more kernels with it on a GPU (XLA no longer folds the constants into
-    fusions), so only MJX-Warp's trials use it."""
+    """For use inside a scan over steps: an MJX-Warp model with its JAX arrays behind an
+    optimization barrier, so XLA cannot sink the model's constants into the loop body, where each
+    constant of one repeated value becomes a broadcast kernel launched every step. MJX-Warp's
+    rollout has 71 XLA kernels a step with it, 91 without (H100, batch 30; benchmarks/kernels.py);
+    with the elementwise networks that came with it, 1-3% faster. An MJX-JAX model is returned as
+    it is: on a GPU the barrier gave it more kernels (XLA no longer folds the constants into
+    fusions)."""
+    if m.impl != mjx.Impl.WARP:
+        return m
     leaves, tree = jax.tree.flatten(m)
     at = [i for i, x in enumerate(leaves) if isinstance(x, jax.Array)]
     for i, x in zip(at, jax.lax.optimization_barrier([leaves[i] for i in at])):
@@ -161,8 +164,7 @@ def _trial(cfg, mx, phys, d0, genome, pert_qpos, pert_qvel, friction_scale):
         m = body.apply_physics(mx, phys, friction_scale)
     else:
         m = body.apply_physics(mx, phys)
-    if cfg.impl == "warp":
-        m = loop_inputs(m)
+    m = loop_inputs(m)
     qpos0, qvel0 = body.start_pose(cfg.task)
     qpos0 = jnp.asarray(qpos0, jnp.float32).at[7:15].add(pert_qpos)
     qvel0 = jnp.asarray(qvel0, jnp.float32).at[6:14].add(pert_qvel)

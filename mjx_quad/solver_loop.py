@@ -87,9 +87,9 @@ def fixed_trips(n: int):
 
 def step(m, d):
     """`mjx.step`, with MJX-JAX's solver loop as a fixed-trip scan (MJX-Warp: unchanged)."""
-    iterations = getattr(m.opt, "iterations", None)
-    jax_impl = isinstance(getattr(m.opt, "_impl", None), getattr(mjx, "OptionJAX", ()))
-    if not (INSTALLED and jax_impl and isinstance(iterations, int) and iterations >= 2):
+    iterations = m.opt.iterations
+    if not (INSTALLED and m.impl == mjx.Impl.JAX and isinstance(iterations, int)
+            and iterations >= 2):
         return mjx.step(m, d)   # MJX-Warp, or a solver without the loop (1 iteration)
     with fixed_trips(iterations):
         return mjx.step(m, d)

@@ -36,7 +36,7 @@ def test_unrolled_scan_simulates_the_same_trials(genomes):
     np.testing.assert_allclose(run(dataclasses.replace(short, unroll=4)), run(short), atol=1e-5)
 
 
-def test_fixed_trip_solver_loop_is_mjx_while_loop(genomes):
+def test_fixed_trip_solver_loop_is_mjx_while_loop(genomes, monkeypatch):
     """`solver_loop.step` traces MJX-JAX's data-dependent solver loop as a fixed-trip scan (no
     host sync a step on a GPU) and simulates the same trials bit for bit."""
     from mujoco import mjx
@@ -53,12 +53,8 @@ def test_fixed_trip_solver_loop_is_mjx_while_loop(genomes):
         short, mx, body.physics_from_config(short), g,
         rollout.no_perturbation(g.shape[0])).distance)(big))
     fixed = run()
-    plain = solver_loop.step
-    try:
-        solver_loop.step = mjx.step
-        np.testing.assert_array_equal(run(), fixed)
-    finally:
-        solver_loop.step = plain
+    monkeypatch.setattr(solver_loop, "step", mjx.step)
+    np.testing.assert_array_equal(run(), fixed)
     assert np.abs(fixed).max() > 1e-4
     with pytest.raises(ValueError, match="n >= 1"):
         with solver_loop.fixed_trips(0):
