@@ -25,16 +25,20 @@ from mujoco import mjx
 _state = threading.local()
 
 
-def _masked_scan(cond_fun, body_fun, init_val, trips: int):
-    def trip(val, _):
+def _masked_scan(cond_fun, body_fun, init_val, trips: int, straight: bool):
+    def trip(val):
         go = cond_fun(val)
         new = body_fun(val)
-        return jax.tree.map(lambda a, b: jnp.where(go, a, b), new, val), None
-    return jax.lax.scan(trip, init_val, None, length=trips)[0]
+        return jax.tree.map(lambda a, b: jnp.where(go, a, b), new, val)
+    if straight:
+        for _ in range(trips):
+            init_val = trip(init_val)
+        return init_val
+    return jax.lax.scan(lambda v, _: (trip(v), None), init_val, None, length=trips)[0]
 
 
 class _Lax:
-    """`jax.lax`, but for `while_loop` inside `fixed_trips`."""
+    """`jax.lax`, but for `while_loop` (and, straight, `scan`) inside `fixed_trips`."""
 
     def __getattr__(self, name):
         return getattr(jax.lax, name)
@@ -44,7 +48,13 @@ class _Lax:
         trips = getattr(_state, "trips", None)
         if trips is None:
             return jax.lax.while_loop(cond_fun, body_fun, init_val)
-        return _masked_scan(cond_fun, body_fun, init_val, trips)
+        return _masked_scan(cond_fun, body_fun, init_val, trips, _state.straight)
+
+    @staticmethod
+    def scan(*args, **kwargs):
+        if getattr(_state, "trips", None) is not None and _state.straight:
+            kwargs["unroll"] = True   # the line search: fixed trips, traced one after another
+        return jax.lax.scan(*args, **kwargs)
 
 
 class _Jax:
@@ -73,23 +83,27 @@ INSTALLED = _install()
 
 
 @contextlib.contextmanager
-def fixed_trips(n: int):
-    """While tracing inside this context, MJX-JAX's solver loop is a masked scan of `n` trips."""
+def fixed_trips(n: int, straight: bool = False):
+    """While tracing inside this context, MJX-JAX's solver loop is a masked scan of `n` trips;
+    `straight`: the trips, and the line search's, traced one after another with no loop at all
+    (a step of straight-line code: longer to compile, one region for XLA to fuse and to capture
+    in a CUDA graph)."""
     if n < 1:
         raise ValueError(f"fixed_trips needs n >= 1, got {n}")
-    before = getattr(_state, "trips", None)
-    _state.trips = int(n)
+    before = getattr(_state, "trips", None), getattr(_state, "straight", False)
+    _state.trips, _state.straight = int(n), bool(straight)
     try:
         yield
     finally:
-        _state.trips = before
+        _state.trips, _state.straight = before
 
 
-def step(m, d):
-    """`mjx.step`, with MJX-JAX's solver loop as a fixed-trip scan (MJX-Warp: unchanged)."""
+def step(m, d, straight: bool = False):
+    """`mjx.step`, with MJX-JAX's solver loop as a fixed-trip scan (MJX-Warp: unchanged);
+    `straight`: see `fixed_trips`."""
     iterations = m.opt.iterations
     if not (INSTALLED and m.impl == mjx.Impl.JAX and isinstance(iterations, int)
             and iterations >= 2):
         return mjx.step(m, d)   # MJX-Warp, or a solver without the loop (1 iteration)
-    with fixed_trips(iterations):
+    with fixed_trips(iterations, straight):
         return mjx.step(m, d)

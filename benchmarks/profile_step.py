@@ -1,0 +1,167 @@
+"""Where a time step goes: runs the rollout (policy + physics) at one batch under the JAX profiler
+and reads the device's trace. Per step: wall time (untraced, and over the traced call), kernels
+launched, device-busy time (the union of the kernels' intervals) and its share of the traced time; then the ops with the most device time,
+named with the JAX op each was compiled from. A busy share well under 1 means the step is
+bound by launching kernels, not by running them (a lever: fewer kernels, or CUDA graphs); near 1,
+by the kernels themselves (a lever: cheaper ones).
+
+Variants, in one process (XLA flags such as command buffers need a process each):
+  default   the rollout as the package runs it
+  straight  MJX-JAX's solver and line-search trips traced with no loop (`solver_loop.step`)
+  cg        the conjugate-gradient solver instead of Newton (no Cholesky factorisation)
+
+    python benchmarks/profile_step.py --batch 30 --variants default straight cg [--top 12]
+"""
+
+import argparse
+import collections
+import dataclasses
+import functools
+import glob
+import re
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+import jax  # noqa: E402
+import jax.numpy as jnp  # noqa: E402
+from mujoco import mjx  # noqa: E402
+
+from mjx_quad import Config, body, ga, rollout, solver_loop  # noqa: E402
+from mjx_quad.cli import parse_assignments  # noqa: E402
+from mjx_quad.config import TIMESTEP  # noqa: E402
+
+VARIANTS = ("default", "straight", "cg")
+_META = re.compile(r'^\s+(?:ROOT )?%(\S+) = .*?metadata=\{op_name="([^"]*)"')
+NESTING = ("while", "conditional", "call")   # CPU thunks that contain other thunks
+
+
+def sources(hlo: str) -> dict[str, str]:
+    """HLO instruction name -> the tail of the JAX op name it was compiled from."""
+    out = {}
+    for line in hlo.splitlines():
+        m = _META.match(line)
+        if m:
+            out[m.group(1)] = "/".join(m.group(2).split("/")[-2:])
+    return out
+
+
+def device_events(pb: str):
+    """[(name, hlo_op, start_ns, dur_ns)] of the device's kernels and copies (the GPU's stream
+    lines), or of the host's XLA thunks when no GPU plane was traced (CPU)."""
+    from jax.profiler import ProfileData
+    planes = list(ProfileData.from_file(pb).planes)
+    gpu = [p for p in planes if p.name.startswith("/device:GPU")]
+    out = []
+    for p in gpu or [p for p in planes if p.name.startswith("/host:CPU")]:
+        for line in p.lines:
+            if gpu and not line.name.lower().startswith("stream"):
+                continue
+            for e in line.events:
+                stats = dict(e.stats)
+                op = stats.get("hlo_op")
+                if gpu or (op and not str(op).startswith(NESTING)):
+                    out.append((e.name, str(op or e.name), e.start_ns, e.duration_ns))
+    return out, bool(gpu)
+
+
+def busy_ns(events) -> float:
+    total, end = 0.0, -1.0
+    for _, _, s, d in sorted(events, key=lambda e: e[2]):
+        if s >= end:
+            total += d
+            end = s + d
+        elif s + d > end:
+            total += s + d - end
+            end = s + d
+    return total
+
+
+def variant(cfg, name, batch, steps, top):
+    c = dataclasses.replace(cfg, trial_seconds=steps * TIMESTEP)
+    mx = rollout.make_mjx_model(c)
+    if name == "cg":
+        mx = mx.replace(opt=mx.opt.replace(solver=mjx.SolverType.CG))
+    g = jnp.tile(ga.init_population(c, jax.random.PRNGKey(0)),
+                 (batch // c.population + 1, 1))[:batch]
+    phys = body.physics_from_config(c)
+    fn = jax.jit(lambda g: rollout.simulate(c, mx, phys, g, rollout.no_perturbation(batch)).distance)
+    plain = solver_loop.step
+    if name == "straight":
+        solver_loop.step = functools.partial(plain, straight=True)
+    try:
+        t0 = time.perf_counter()
+        compiled = fn.lower(g).compile()
+        compile_s = time.perf_counter() - t0
+    finally:
+        solver_loop.step = plain
+    names = sources(compiled.as_text())
+    dist = jax.block_until_ready(compiled(g))
+    t0 = time.perf_counter()
+    jax.block_until_ready(compiled(g))
+    wall = (time.perf_counter() - t0) / steps
+    with tempfile.TemporaryDirectory() as tmp:
+        jax.profiler.start_trace(tmp)
+        jax.block_until_ready(compiled(g))
+        jax.profiler.stop_trace()
+        pb = sorted(glob.glob(f"{tmp}/**/*.xplane.pb", recursive=True))
+        events, on_gpu = device_events(pb[-1]) if pb else ([], False)
+    row = {"variant": name, "compile (s)": compile_s, "ms/step (wall)": 1e3 * wall,
+           "mean distance (m)": float(jnp.mean(dist))}
+    by_op = collections.defaultdict(lambda: [0, 0.0])
+    if events:
+        kernels = [e for e in events if not e[0].lower().startswith("memcpy")]
+        row["kernels/step"] = len(kernels) / steps
+        row["copies/step"] = (len(events) - len(kernels)) / steps
+        row["busy ms/step"] = busy_ns(events) / steps / 1e6
+        span = max(e[2] + e[3] for e in events) - min(e[2] for e in events)
+        row["traced ms/step"] = span / steps / 1e6   # profiling slows a step a little
+        row["busy share"] = row["busy ms/step"] / row["traced ms/step"]
+        row["us/kernel"] = sum(e[3] for e in kernels) / max(1, len(kernels)) / 1e3
+        for _, op, _, d in events:
+            by_op[op][0] += 1
+            by_op[op][1] += d
+    ranked = sorted(by_op.items(), key=lambda kv: -kv[1][1])[:top]
+    table = [f"| {op} | `{names.get(op, '')}` | {n / steps:.1f} | {d / steps / 1e3:.1f} |"
+             for op, (n, d) in ranked]
+    return row, table, on_gpu
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--batch", type=int, default=30)
+    ap.add_argument("--steps", type=int, default=100)
+    ap.add_argument("--variants", nargs="+", default=["default"], choices=VARIANTS)
+    ap.add_argument("--top", type=int, default=12)
+    ap.add_argument("--set", action="append", default=[], help="Config field=value")
+    a = ap.parse_args()
+    cfg = Config(**parse_assignments(a.set))
+    if cfg.impl != "jax" and set(a.variants) - {"default"}:
+        ap.error("the straight and cg variants change MJX-JAX's solver: use impl=jax")
+    dev = jax.devices()[0]
+    print(f"{dev.device_kind} ({dev.platform}), impl {cfg.impl}, batch {a.batch}, {a.steps} steps, "
+          f"solver {cfg.solver_iterations}/{cfg.ls_iterations}\n", flush=True)
+    rows, tops = [], []
+    for name in a.variants:
+        row, table, on_gpu = variant(cfg, name, a.batch, a.steps, a.top)
+        rows.append(row)
+        tops.append((name, table, on_gpu))
+        print(row, flush=True)
+    cols = list(dict.fromkeys(k for r in rows for k in r))
+    print("\n| " + " | ".join(cols) + " |\n|" + "---|" * len(cols))
+    for r in rows:
+        print("| " + " | ".join(f"{r[k]:.3g}" if isinstance(r.get(k), float) else str(r.get(k, ""))
+                                for k in cols) + " |")
+    for name, table, on_gpu in tops:
+        where = "GPU kernels" if on_gpu else "host XLA thunks (no GPU trace)"
+        print(f"\n{name}: the {len(table)} ops with the most {where} time, per step\n")
+        print("| op | JAX op | launches/step | us/step |\n|---|---|---|---|")
+        print("\n".join(table))
+
+
+if __name__ == "__main__":
+    main()
