@@ -46,13 +46,19 @@ def test_fixed_trip_solver_loop_is_mjx_while_loop(genomes, monkeypatch):
     loops = lambda step: [str(jax.make_jaxpr(lambda d: step(mx, d))(d)).count(f" {p}[")
                           for p in ("while", "scan")]
     assert solver_loop.INSTALLED
+    plain = solver_loop.step
+    straight = lambda m, d: plain(m, d, straight=True)
     assert loops(mjx.step) == [1, 1] and loops(solver_loop.step) == [0, 2]
+    lowered = jax.jit(lambda d: straight(mx, d)).lower(d).as_text()
+    assert "stablehlo.while" not in lowered   # straight: no loop at all
     big = jnp.asarray(genomes.copy() * 6.0)       # vigorous: contacts and saturated servos
     short = dataclasses.replace(TINY, trial_seconds=0.2)
     run = lambda: np.asarray(jax.jit(lambda g: rollout.simulate(
         short, mx, body.physics_from_config(short), g,
         rollout.no_perturbation(g.shape[0])).distance)(big))
     fixed = run()
+    monkeypatch.setattr(solver_loop, "step", straight)
+    np.testing.assert_allclose(run(), fixed, atol=1e-6)
     monkeypatch.setattr(solver_loop, "step", mjx.step)
     np.testing.assert_array_equal(run(), fixed)
     assert np.abs(fixed).max() > 1e-4
