@@ -6,17 +6,17 @@ bound by launching kernels, not by running them (a lever: fewer kernels, or CUDA
 by the kernels themselves (a lever: cheaper ones).
 
 Variants, in one process (XLA flags such as command buffers need a process each):
-  default   the rollout as the package runs it
-  straight  MJX-JAX's solver and line-search trips traced with no loop (`solver_loop.step`)
+  default   the rollout as the config runs it
+  loop      MJX-JAX's solver trips in a loop (`unroll_solver=False`, the default on a CPU)
+  straight  the solver's and line search's trips with no loop (`unroll_solver=True`, the GPU's)
   cg        the conjugate-gradient solver instead of Newton (no Cholesky factorisation)
 
-    python benchmarks/profile_step.py --batch 30 --variants default straight cg [--top 12]
+    python benchmarks/profile_step.py --batch 30 --variants loop straight cg [--top 12]
 """
 
 import argparse
 import collections
 import dataclasses
-import functools
 import glob
 import re
 import sys
@@ -31,11 +31,11 @@ import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 from mujoco import mjx  # noqa: E402
 
-from mjx_quad import Config, body, ga, rollout, solver_loop  # noqa: E402
+from mjx_quad import Config, body, ga, rollout  # noqa: E402
 from mjx_quad.cli import parse_assignments  # noqa: E402
 from mjx_quad.config import TIMESTEP  # noqa: E402
 
-VARIANTS = ("default", "straight", "cg")
+VARIANTS = ("default", "loop", "straight", "cg")
 _META = re.compile(r'^\s+(?:ROOT )?%(\S+) = .*?metadata=\{op_name="([^"]*)"')
 NESTING = ("while", "conditional", "call")   # CPU thunks that contain other thunks
 
@@ -62,7 +62,7 @@ def device_events(pb: str):
             if gpu and not line.name.lower().startswith("stream"):
                 continue
             for e in line.events:
-                stats = dict(e.stats)
+                stats = {k: v for k, v in e.stats}
                 op = stats.get("hlo_op")
                 if gpu or (op and not str(op).startswith(NESTING)):
                     out.append((e.name, str(op or e.name), e.start_ns, e.duration_ns))
@@ -82,7 +82,8 @@ def busy_ns(events) -> float:
 
 
 def variant(cfg, name, batch, steps, top):
-    c = dataclasses.replace(cfg, trial_seconds=steps * TIMESTEP)
+    unroll = {"loop": False, "straight": True}.get(name, cfg.unroll_solver)
+    c = dataclasses.replace(cfg, trial_seconds=steps * TIMESTEP, unroll_solver=unroll)
     mx = rollout.make_mjx_model(c)
     if name == "cg":
         mx = mx.replace(opt=mx.opt.replace(solver=mjx.SolverType.CG))
@@ -90,15 +91,9 @@ def variant(cfg, name, batch, steps, top):
                  (batch // c.population + 1, 1))[:batch]
     phys = body.physics_from_config(c)
     fn = jax.jit(lambda g: rollout.simulate(c, mx, phys, g, rollout.no_perturbation(batch)).distance)
-    plain = solver_loop.step
-    if name == "straight":
-        solver_loop.step = functools.partial(plain, straight=True)
-    try:
-        t0 = time.perf_counter()
-        compiled = fn.lower(g).compile()
-        compile_s = time.perf_counter() - t0
-    finally:
-        solver_loop.step = plain
+    t0 = time.perf_counter()
+    compiled = fn.lower(g).compile()
+    compile_s = time.perf_counter() - t0
     names = sources(compiled.as_text())
     dist = jax.block_until_ready(compiled(g))
     t0 = time.perf_counter()
@@ -141,7 +136,7 @@ def main():
     a = ap.parse_args()
     cfg = Config(**parse_assignments(a.set))
     if cfg.impl != "jax" and set(a.variants) - {"default"}:
-        ap.error("the straight and cg variants change MJX-JAX's solver: use impl=jax")
+        ap.error("the loop, straight and cg variants change MJX-JAX's solver: use impl=jax")
     dev = jax.devices()[0]
     print(f"{dev.device_kind} ({dev.platform}), impl {cfg.impl}, batch {a.batch}, {a.steps} steps, "
           f"solver {cfg.solver_iterations}/{cfg.ls_iterations}\n", flush=True)

@@ -258,10 +258,36 @@ def _render(args) -> int:
     return 0
 
 
+CACHE_ENV = "MJX_QUAD_COMPILE_CACHE"
+
+
+def compile_cache() -> str | None:
+    """Turn on JAX's persistent compilation cache, so that a second run of the same programs on
+    this machine skips their compiles (36-40 s a program on a GPU): in `$MJX_QUAD_COMPILE_CACHE`,
+    else `~/.cache/mjx_quad/xla`; `MJX_QUAD_COMPILE_CACHE=0` leaves it off. A cached program is
+    the same executable, so results do not change. Returns the directory used."""
+    import os
+    where = os.environ.get(CACHE_ENV, "").strip()
+    if where == "0":
+        return None
+    path = Path(where or Path.home() / ".cache" / "mjx_quad" / "xla").expanduser()
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        print(f"mjx-quad: warning: no compilation cache ({e}); set {CACHE_ENV}=0 to silence",
+              file=sys.stderr)
+        return None
+    import jax
+    jax.config.update("jax_compilation_cache_dir", str(path))
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 2.0)
+    return str(path)
+
+
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     if args.command is None:
         args = _parser().parse_args(["evolve", *(argv or [])])
+    compile_cache()
     try:
         return {"evolve": _evolve, "show": _show, "sweep": _sweep, "analyze": _analyze,
                 "render": _render}[args.command](args)

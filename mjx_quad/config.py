@@ -66,6 +66,9 @@ class Config:
     ls_iterations: int = 6
     unroll: int = 1                      # time steps per iteration of the trial's lax.scan
                                          # (an XLA speed knob; results may differ in rounding)
+    unroll_solver: bool | None = None    # MJX-JAX's solver and line-search trips traced with no
+                                         # loop (same physics; None: on a GPU, where it is 1.14-
+                                         # 1.29x faster, not on a CPU, where it is slower)
     impl: str = "jax"                    # MJX physics: "jax" (MJX-JAX) or "warp" (MJX-Warp,
                                          # needs the `warp-lang` package; NVIDIA GPUs or CPU)
     # loop
@@ -150,7 +153,7 @@ class Config:
 
 # Fields added after checkpoints were first written, with the value a checkpoint lacking them
 # implies, so that older runs still resume.
-ADDED_FIELDS = {"impl": "jax"}
+ADDED_FIELDS = {"impl": "jax", "unroll_solver": None}   # None: the same physics as before
 
 # Fields that do not change what a run computes: a resumed run may set them differently.
 RESUME_FREE = ("checkpoint_every", "keep_checkpoints")
@@ -238,6 +241,8 @@ def _validate(c: Config) -> None:
         _fail("task", c.task, f"one of {TASKS}")
     if c.impl not in IMPLS:
         _fail("impl", c.impl, f"one of {IMPLS}")
+    if c.unroll_solver is not None and not isinstance(c.unroll_solver, bool):
+        _fail("unroll_solver", c.unroll_solver, "True, False or None (on a GPU only)")
     if c.symmetry not in SYMMETRIES:
         _fail("symmetry", c.symmetry, f"one of {SYMMETRIES}")
     if c.hidden is not None and (not _is_int(c.hidden) or c.hidden < 1):

@@ -98,9 +98,12 @@ def fixed_trips(n: int, straight: bool = False):
         _state.trips, _state.straight = before
 
 
-def step(m, d, straight: bool = False):
+def step(m, d, straight: bool | None = False):
     """`mjx.step`, with MJX-JAX's solver loop as a fixed-trip scan (MJX-Warp: unchanged);
-    `straight`: see `fixed_trips`."""
+    `straight`: see `fixed_trips`; None: straight when JAX's default backend is a GPU (there 1.29x
+    faster at batch 30 and 1.14x at 16,384, H200; on a CPU slower)."""
+    if straight is None:
+        straight = jax.default_backend() == "gpu"
     iterations = m.opt.iterations
     if not (INSTALLED and m.impl == mjx.Impl.JAX and isinstance(iterations, int)
             and iterations >= 2):

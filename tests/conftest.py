@@ -4,6 +4,7 @@ test that uses TINY shares one compilation; the session fixture runs the tiny ev
 import os
 
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
+os.environ["MJX_QUAD_COMPILE_CACHE"] = "0"   # tests compile afresh; test_cli checks the cache
 
 import pytest  # noqa: E402
 

@@ -1,14 +1,36 @@
+import os
 import subprocess
 import sys
+
+import numpy as np
 
 from mjx_quad import Result, cli
 
 from conftest import TINY
 
 
-def _run(*args):
+def _run(*args, env=None):
     return subprocess.run([sys.executable, "-m", "mjx_quad", *args], capture_output=True, text=True,
-                          timeout=300)
+                          timeout=300, env=env)
+
+
+def test_compile_cache_makes_the_same_run(tmp_path):
+    """The CLI's persistent compilation cache: the second run loads the programs the first one
+    compiled, and evolves the same genomes."""
+    env = {**os.environ, "MJX_QUAD_COMPILE_CACHE": str(tmp_path / "cache")}
+    args = ["evolve", "--population", "6", "--generations", "2", "--trial-seconds", "0.5",
+            "--set", "chunk=2", "--set", "retrials=2", "--seed", "5"]
+    runs = []
+    for i in range(2):
+        p = _run(*args, "-o", str(tmp_path / f"r{i}"), env=env)
+        assert p.returncode == 0, p.stderr
+        runs.append(Result.load(tmp_path / f"r{i}"))
+        if i == 0:
+            cached = sorted((tmp_path / "cache").iterdir())
+            assert len(cached) >= 2           # the chunk program and the re-trial program
+    assert sorted((tmp_path / "cache").iterdir()) == cached   # nothing new compiled
+    np.testing.assert_array_equal(runs[0].best_genome, runs[1].best_genome)
+    assert runs[0].best_fitness == runs[1].best_fitness
 
 
 def test_bad_config_is_one_line_exit_2():

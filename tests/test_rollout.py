@@ -38,7 +38,8 @@ def test_unrolled_scan_simulates_the_same_trials(genomes):
 
 def test_fixed_trip_solver_loop_is_mjx_while_loop(genomes, monkeypatch):
     """`solver_loop.step` traces MJX-JAX's data-dependent solver loop as a fixed-trip scan (no
-    host sync a step on a GPU) and simulates the same trials bit for bit."""
+    host sync a step on a GPU) and simulates the same trials bit for bit; `unroll_solver` traces
+    the trips with no loop at all, the same trials to float32 rounding."""
     from mujoco import mjx
     from mjx_quad import solver_loop
     mx = rollout.make_mjx_model(TINY)
@@ -46,21 +47,19 @@ def test_fixed_trip_solver_loop_is_mjx_while_loop(genomes, monkeypatch):
     loops = lambda step: [str(jax.make_jaxpr(lambda d: step(mx, d))(d)).count(f" {p}[")
                           for p in ("while", "scan")]
     assert solver_loop.INSTALLED
-    plain = solver_loop.step
-    straight = lambda m, d: plain(m, d, straight=True)
     assert loops(mjx.step) == [1, 1] and loops(solver_loop.step) == [0, 2]
-    lowered = jax.jit(lambda d: straight(mx, d)).lower(d).as_text()
-    assert "stablehlo.while" not in lowered   # straight: no loop at all
+    lowered = jax.jit(lambda d: solver_loop.step(mx, d, straight=True)).lower(d).as_text()
+    assert "stablehlo.while" not in lowered
     big = jnp.asarray(genomes.copy() * 6.0)       # vigorous: contacts and saturated servos
     short = dataclasses.replace(TINY, trial_seconds=0.2)
-    run = lambda: np.asarray(jax.jit(lambda g: rollout.simulate(
-        short, mx, body.physics_from_config(short), g,
-        rollout.no_perturbation(g.shape[0])).distance)(big))
-    fixed = run()
-    monkeypatch.setattr(solver_loop, "step", straight)
-    np.testing.assert_allclose(run(), fixed, atol=1e-6)
-    monkeypatch.setattr(solver_loop, "step", mjx.step)
-    np.testing.assert_array_equal(run(), fixed)
+    assert short.unroll_solver is None and jax.default_backend() == "cpu"   # so: the loop
+    run = lambda c: np.asarray(jax.jit(lambda g: rollout.simulate(
+        c, mx, body.physics_from_config(c), g, rollout.no_perturbation(g.shape[0])).distance)(big))
+    fixed = run(short)
+    np.testing.assert_allclose(run(dataclasses.replace(short, unroll_solver=True)), fixed,
+                               atol=1e-6)
+    monkeypatch.setattr(solver_loop, "step", lambda m, d, straight=None: mjx.step(m, d))
+    np.testing.assert_array_equal(run(short), fixed)
     assert np.abs(fixed).max() > 1e-4
     with pytest.raises(ValueError, match="n >= 1"):
         with solver_loop.fixed_trips(0):
