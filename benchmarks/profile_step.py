@@ -29,11 +29,11 @@ sys.path.insert(0, str(ROOT))
 
 import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
-from mujoco import mjx  # noqa: E402
 
 from mjx_quad import Config, body, ga, rollout  # noqa: E402
 from mjx_quad.cli import parse_assignments  # noqa: E402
 from mjx_quad.config import TIMESTEP  # noqa: E402
+from mujoco import mjx  # noqa: E402  (after mjx_quad, which hides MJX's Warp notice)
 
 VARIANTS = ("default", "loop", "straight", "cg")
 _META = re.compile(r'^\s+(?:ROOT )?%(\S+) = .*?metadata=\{op_name="([^"]*)"')

@@ -22,11 +22,11 @@ import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
-from mujoco import mjx  # noqa: E402
 
 from mjx_quad import Config, body, ga, rollout, sweep  # noqa: E402
 from mjx_quad.cli import parse_assignments  # noqa: E402
 from mjx_quad.config import TIMESTEP  # noqa: E402
+from mujoco import mjx  # noqa: E402  (after mjx_quad, which hides MJX's Warp notice)
 
 
 def timed(fn, *args):
