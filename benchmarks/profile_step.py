@@ -30,7 +30,7 @@ sys.path.insert(0, str(ROOT))
 import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 
-from mjx_quad import Config, body, ga, rollout  # noqa: E402
+from mjx_quad import Config, body, ga, rollout, xla  # noqa: E402
 from mjx_quad.cli import parse_assignments  # noqa: E402
 from mjx_quad.config import TIMESTEP  # noqa: E402
 from mujoco import mjx  # noqa: E402  (after mjx_quad, which hides MJX's Warp notice)
@@ -90,7 +90,7 @@ def variant(cfg, name, batch, steps, top):
     g = jnp.tile(ga.init_population(c, jax.random.PRNGKey(0)),
                  (batch // c.population + 1, 1))[:batch]
     phys = body.physics_from_config(c)
-    fn = jax.jit(lambda g: rollout.simulate(c, mx, phys, g, rollout.no_perturbation(batch)).distance)
+    fn = xla.jit(lambda g: rollout.simulate(c, mx, phys, g, rollout.no_perturbation(batch)).distance)
     t0 = time.perf_counter()
     compiled = fn.lower(g).compile()
     compile_s = time.perf_counter() - t0

@@ -23,7 +23,7 @@ import jax.numpy as jnp  # noqa: E402
 import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 
-from mjx_quad import Config, body, ga, rollout, sweep  # noqa: E402
+from mjx_quad import Config, body, ga, rollout, sweep, xla  # noqa: E402
 from mjx_quad.cli import parse_assignments  # noqa: E402
 from mjx_quad.config import TIMESTEP  # noqa: E402
 from mujoco import mjx  # noqa: E402  (after mjx_quad, which hides MJX's Warp notice)
@@ -50,7 +50,7 @@ def raw_step(cfg, batch, steps):
     q = jnp.broadcast_to(jnp.asarray(qpos0, jnp.float32), (batch, qpos0.size))
     u = jnp.full((8,), 0.5)
 
-    @jax.jit
+    @xla.jit
     def run(q):
         d0 = rollout.initial_data(cfg, mx, batch)
 
@@ -68,7 +68,7 @@ def full_rollout(cfg, batch, steps):
     mx = rollout.make_mjx_model(c)
     g = jnp.tile(ga.init_population(c, jax.random.PRNGKey(0)), (batch // c.population + 1, 1))[:batch]
     phys = body.physics_from_config(c)
-    run = jax.jit(lambda g: rollout.simulate(c, mx, phys, g, rollout.no_perturbation(batch)).distance)
+    run = xla.jit(lambda g: rollout.simulate(c, mx, phys, g, rollout.no_perturbation(batch)).distance)
     return timed(run, g)
 
 

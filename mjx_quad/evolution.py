@@ -24,7 +24,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from mjx_quad import body, ga, rollout
+from mjx_quad import body, ga, rollout, xla
 from mjx_quad import checkpoint as ckpt
 from mjx_quad import result as result_mod
 from mjx_quad.config import RESUME_FREE, Config
@@ -119,7 +119,7 @@ def make_chunk(cfg: Config, mx, length: int) -> Callable:
     """Jitted `(state, params) -> (state, metrics stacked over `length` generations)`."""
     gen = make_generation(cfg, mx)
 
-    @jax.jit
+    @xla.jit
     def run(state, params):
         return jax.lax.scan(lambda s, _: gen(s, params), state, None, length=length)
 
@@ -316,7 +316,7 @@ def evaluate(cfg: Config, genomes, key=None, *, mj_model=None) -> np.ndarray:
         fn = _cached_score(cfg)
     else:
         mx = rollout.make_mjx_model(cfg, mj_model)
-        fn = jax.jit(lambda phys, g, k: rollout.score(cfg, mx, phys, g, k))
+        fn = xla.jit(lambda phys, g, k: rollout.score(cfg, mx, phys, g, k))
     fit, _ = fn(params_from_config(cfg).physics, genomes, key)
     return np.asarray(fit)
 
@@ -362,7 +362,7 @@ def _cached_score(cfg: Config):
 @functools.lru_cache(maxsize=16)
 def _score_for(cfg: Config):
     mx = _model_for(cfg)
-    return jax.jit(lambda phys, g, k: rollout.score(cfg, mx, phys, g, k))
+    return xla.jit(lambda phys, g, k: rollout.score(cfg, mx, phys, g, k))
 
 
 def _cached_retrial(cfg: Config, n: int, angle: float, mx=None):
@@ -371,9 +371,13 @@ def _cached_retrial(cfg: Config, n: int, angle: float, mx=None):
 
 @functools.lru_cache(maxsize=16)
 def _retrial_for(cfg: Config, n: int, angle: float, mx=None):
+    return xla.jit(retrial_fn(cfg, n, angle, mx))
+
+
+def retrial_fn(cfg: Config, n: int, angle: float, mx=None) -> Callable:
+    """The pure `(genome, phys, key) -> Outcome` of `n` re-trials (unjitted, for vmapping)."""
     mx = _model_for(cfg) if mx is None else mx
 
-    @jax.jit
     def run(genome, phys, key):
         pert = rollout.sample_perturbation(key, n, angle, angle, 0.0)
         return rollout.simulate(cfg, mx, phys, jnp.broadcast_to(genome, (n, genome.shape[0])), pert)

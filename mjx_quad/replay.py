@@ -30,7 +30,7 @@ import mujoco
 import numpy as np
 from mujoco import mjx
 
-from mjx_quad import body, policy, rollout, solver_loop
+from mjx_quad import body, policy, rollout, solver_loop, xla
 from mjx_quad.config import TIMESTEP
 
 ENGINES = ("native", "mjx")
@@ -178,7 +178,7 @@ def _policy_record(cfg, genome, i, qpos, qvel, grav, friction, strength):
 def _native_policy_fn(cfg):
     """Jitted policy for K robots at once: (K, G) genomes, step i, (K, 15), (K, 14) states."""
     fn = functools.partial(_policy_record, cfg)
-    return jax.jit(jax.vmap(fn, in_axes=(0, None, 0, 0, None, None, None)))
+    return xla.jit(jax.vmap(fn, in_axes=(0, None, 0, 0, None, None, None)))
 
 
 @dataclasses.dataclass(frozen=True)
@@ -288,7 +288,7 @@ def _mjx_fn(cfg, record: bool):
                  **{f: legs.__dict__[f].astype(np.float32)
                     for f in ("foot_radius", "shin_radius", "shin_half")})
 
-    @jax.jit
+    @xla.jit
     def run(phys, genomes, pert):
         d0 = rollout.initial_data(cfg, mx, genomes.shape[0])
         trial = functools.partial(_mjx_trial, cfg, mx, phys, legs, record, d0)

@@ -38,7 +38,7 @@ import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
 from mjx_quad import checkpoint as ckpt
-from mjx_quad import evolution, rollout
+from mjx_quad import evolution, rollout, xla
 from mjx_quad.config import RESUME_FREE, Config, ConfigError
 from mjx_quad.result import Result
 
@@ -105,7 +105,7 @@ def _program(base: Config, length: int) -> Callable:
             return jax.lax.scan(lambda s, _: gen(s, p), state, None, length=length)
         return jax.vmap(one, axis_name=rollout.RUNS_AXIS)(states, params)
 
-    return jax.jit(run)
+    return xla.jit(run)
 
 
 _COMPILED: dict = {}
@@ -321,8 +321,9 @@ def _restore_group(store, base: Config, states, meta: dict, sharding, say):
 @functools.lru_cache(maxsize=8)
 def _retrial_program(base: Config) -> Callable:
     """`evolution.retrial`'s compiled re-trials, vmapped over runs (genome, physics, key)."""
-    one = evolution._cached_retrial(base, base.retrials, float(base.retrial_angle))
-    return jax.jit(jax.vmap(one, axis_name=rollout.RUNS_AXIS))
+    one = evolution.retrial_fn(evolution._program_config(base), base.retrials,
+                               float(base.retrial_angle))
+    return xla.jit(jax.vmap(one, axis_name=rollout.RUNS_AXIS))
 
 
 def retrial_runs(base: Config, configs: Sequence[Config], best: np.ndarray,
@@ -453,4 +454,4 @@ def _nominal_program(base: Config) -> Callable:
             return rollout.simulate(base, mx, p, g[None], rollout.no_perturbation(1)).distance[0]
         return jax.vmap(one, axis_name=rollout.RUNS_AXIS)(genomes, phys)
 
-    return jax.jit(run)
+    return xla.jit(run)

@@ -1,0 +1,47 @@
+"""`jax.jit` with the package's XLA compile options.
+
+On the CPU, XLA's YNNPACK fusions (`xla_cpu_experimental_ynn_fusion_type`) run MJX's small
+reductions, the constraint solver's line search above all, slowly: without them a step of 30
+robots is 1.65x faster on two cores (2.30 -> 1.39 ms; benchmarks/RESULTS.md, session 7), and a saved
+walker's 96 re-trials keep their distribution (3.323 +- 0.406 m against 3.325 +- 0.402 m).
+So `jit` turns them off there. The option is passed per program rather than in XLA_FLAGS,
+because a jaxlib that lacks a flag aborts the process on an unknown XLA_FLAGS entry but only
+refuses an unknown compile option, which `options` checks once. `MJX_QUAD_YNNPACK=1` keeps
+XLA's default. GPUs get no options.
+"""
+
+from __future__ import annotations
+
+import functools
+import os
+
+import jax
+import jax.numpy as jnp
+
+YNN_ENV = "MJX_QUAD_YNNPACK"
+_CPU = {"xla_cpu_experimental_ynn_fusion_type": ""}
+
+
+@functools.cache
+def _accepted(backend: str) -> dict:
+    if backend != "cpu":
+        return {}
+    try:
+        jax.jit(lambda x: x + 1, compiler_options=_CPU).lower(jnp.zeros(1)).compile()
+    except Exception:   # an older or newer jaxlib without the option: XLA's defaults
+        return {}
+    return dict(_CPU)
+
+
+def options() -> dict:
+    """The compile options for JAX's default backend."""
+    if os.environ.get(YNN_ENV, "").strip() == "1":
+        return {}
+    return dict(_accepted(jax.default_backend()))
+
+
+def jit(fn=None, **kwargs):
+    """`jax.jit(fn, **kwargs)` with `options()` (also usable as a bare decorator)."""
+    if fn is None:
+        return functools.partial(jit, **kwargs)
+    return jax.jit(fn, compiler_options=options(), **kwargs)

@@ -1,0 +1,32 @@
+import jax
+from mujoco import mjx
+
+from mjx_quad import rollout, xla
+
+from conftest import TINY
+
+
+def test_cpu_programs_compile_without_ynnpack_fusions(monkeypatch):
+    """MJX's solver compiles to YNNPACK fusions under XLA's CPU defaults (slow for its small
+    reductions); `xla.jit` compiles it without them."""
+    mx = rollout.make_mjx_model(TINY)
+    d = mjx.make_data(mx)
+    step = lambda d: mjx.step(mx, d)
+    assert "ynn_fusion" not in xla.jit(step).lower(d).compile().as_text()
+    if xla.options():                    # this jaxlib has the option
+        assert xla.options() == {"xla_cpu_experimental_ynn_fusion_type": ""}
+        assert "ynn_fusion" in jax.jit(step).lower(d).compile().as_text()
+    monkeypatch.setenv(xla.YNN_ENV, "1")
+    assert xla.options() == {}
+
+
+def test_jit_as_bare_and_configured_decorator():
+    @xla.jit
+    def f(x):
+        return x + 1
+
+    @xla.jit(static_argnums=1)
+    def g(x, n):
+        return x * n
+
+    assert float(f(1.0)) == 2.0 and float(g(2.0, 3)) == 6.0
