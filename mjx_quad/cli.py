@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import os
 import signal
 import sys
 import time
@@ -266,7 +267,6 @@ def compile_cache() -> str | None:
     this machine skips their compiles (36-40 s a program on a GPU): in `$MJX_QUAD_COMPILE_CACHE`,
     else `~/.cache/mjx_quad/xla`; `MJX_QUAD_COMPILE_CACHE=0` leaves it off. A cached program is
     the same executable, so results do not change. Returns the directory used."""
-    import os
     where = os.environ.get(CACHE_ENV, "").strip()
     if where == "0":
         return None

@@ -8,8 +8,14 @@ holds: the same iterations on the same values as a vmapped `while_loop` (which a
 for every robot and keeps the finished ones), with no sync. n must bound the loop: MJX's condition
 stops it after `Model.opt.iterations` trips, which `step` passes.
 
+`step(..., straight=True)` (`Config.unroll_solver`, on by default on a GPU) goes further: the n
+trips, and each trip's fixed line-search scan, are traced one after another, so a step has no
+loop at all. Same arithmetic; on a GPU fewer kernels and loop-carried copies (1.29x at batch 30),
+on a CPU slower.
+
 MJX's solver is reached through `mujoco.mjx._src.solver`, a private module: its `jax` name is
-replaced by a forwarder that changes only `lax.while_loop`, and only inside `fixed_trips`. If a
+replaced by a forwarder that changes only `lax.while_loop` (and, straight, `lax.scan`'s unrolling),
+and only inside `fixed_trips`. If a
 future MJX moves that loop, `step` falls back to the plain `mjx.step` (same results, slower).
 """
 

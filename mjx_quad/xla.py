@@ -2,8 +2,9 @@
 
 On the CPU, XLA's YNNPACK fusions (`xla_cpu_experimental_ynn_fusion_type`) run MJX's small
 reductions, the constraint solver's line search above all, slowly: without them a step of 30
-robots is 1.65x faster on two cores (2.30 -> 1.39 ms; benchmarks/RESULTS.md, session 7), and a saved
-walker's 96 re-trials keep their distribution (3.323 +- 0.406 m against 3.325 +- 0.402 m).
+robots is 1.7-2.0x faster on two cores and whole GA generations 2.5-2.7x (benchmarks/RESULTS.md,
+session 7), and a saved walker's 96 re-trials keep their distribution (3.323 +- 0.406 m against
+3.325 +- 0.402 m).
 So `jit` turns them off there. The option is passed per program rather than in XLA_FLAGS,
 because a jaxlib that lacks a flag aborts the process on an unknown XLA_FLAGS entry but only
 refuses an unknown compile option, which `options` checks once. `MJX_QUAD_YNNPACK=1` keeps
