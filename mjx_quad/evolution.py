@@ -126,6 +126,23 @@ def make_chunk(cfg: Config, mx, length: int) -> Callable:
     return run
 
 
+def run_chunks(run: Callable, state, params, first: int, last: int):
+    """The impure loop's core, shared by `evolve` and `sweep.evolve_runs`: runs chunks
+    `first..last-1` of the jitted chunk program `run`, yielding (chunk index, state, the chunk's
+    metrics on the host, seconds it took) after each."""
+    for c in range(first, last):
+        t0 = time.perf_counter()
+        state, metrics = run(state, params)
+        metrics = jax.device_get(metrics)
+        yield c, state, metrics, time.perf_counter() - t0
+
+
+def checkpoint_period(cfg: Config, length: int) -> int:
+    """Chunks between checkpoints: `checkpoint_every` generations rounded up to whole chunks (0:
+    only at the end)."""
+    return -(-cfg.checkpoint_every // length) if cfg.checkpoint_every else 0
+
+
 def chunk_length(cfg: Config) -> int:
     """The largest divisor of `generations` not above `chunk`, so one compilation serves all."""
     return max(d for d in range(1, min(cfg.chunk, cfg.generations) + 1) if cfg.generations % d == 0)
@@ -170,13 +187,9 @@ def evolve(cfg: Config, *, progress: Callable[[str], None] | None = print, mj_mo
         if resume is not None:
             state, chunks, start = _restore(cfg, resume, store, mx, report, info)
         stop = stack.enter_context(ckpt.StopOnSignal(enabled=store is not None))
-        every = -(-cfg.checkpoint_every // length) if cfg.checkpoint_every else 0
+        every = checkpoint_period(cfg, length)
         n_chunks, compile_s = cfg.generations // length, None
-        for c in range(start // length, n_chunks):
-            t0 = time.perf_counter()
-            state, metrics = run(state, params)
-            metrics = jax.device_get(metrics)
-            dt = time.perf_counter() - t0
+        for c, state, metrics, dt in run_chunks(run, state, params, start // length, n_chunks):
             compile_s = dt if compile_s is None else compile_s
             chunks.append(metrics)
             gen = (c + 1) * length

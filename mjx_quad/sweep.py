@@ -191,7 +191,7 @@ def evolve_runs(configs: Sequence[Config], progress: Callable[[str], None] | Non
     if root is not None:
         _check_runs(root, configs, group, resume)
     n_chunks = base.generations // length
-    every = -(-configs[0].checkpoint_every // length) if configs[0].checkpoint_every else 0
+    every = evolution.checkpoint_period(configs[0], length)
     say = progress or (lambda line: None)
     results: list[Result] = []
     t_start = time.perf_counter()
@@ -219,11 +219,8 @@ def evolve_runs(configs: Sequence[Config], progress: Callable[[str], None] | Non
                     states, metrics_list, start = _restore_group(store, base, states, meta,
                                                                  sharding, say)
                     say(f"{where}: resumed from generation {start}")
-                for c in range(start // length, n_chunks):
-                    t0 = time.perf_counter()
-                    states, metrics = compiled(states, params)
-                    metrics = jax.device_get(metrics)
-                    dt = time.perf_counter() - t0
+                for c, states, metrics, dt in evolution.run_chunks(compiled, states, params,
+                                                                   start // length, n_chunks):
                     metrics_list.append(metrics)
                     gen = (c + 1) * length
                     if progress is not None:
