@@ -26,14 +26,17 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "benchmarks"))
 
 import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 
-from mjx_quad import Config, body, ga, rollout, xla  # noqa: E402
+from mjx_quad import Config, rollout  # noqa: E402
 from mjx_quad.cli import parse_assignments  # noqa: E402
 from mjx_quad.config import TIMESTEP  # noqa: E402
 from mujoco import mjx  # noqa: E402  (after mjx_quad, which hides MJX's Warp notice)
+
+import throughput  # noqa: E402  (benchmarks/throughput.py: the same rollout program)
 
 VARIANTS = ("default", "loop", "straight", "cg")
 _META = re.compile(r'^\s+(?:ROOT )?%(\S+) = .*?metadata=\{op_name="([^"]*)"')
@@ -87,10 +90,7 @@ def variant(cfg, name, batch, steps, top):
     mx = rollout.make_mjx_model(c)
     if name == "cg":
         mx = mx.replace(opt=mx.opt.replace(solver=mjx.SolverType.CG))
-    g = jnp.tile(ga.init_population(c, jax.random.PRNGKey(0)),
-                 (batch // c.population + 1, 1))[:batch]
-    phys = body.physics_from_config(c)
-    fn = xla.jit(lambda g: rollout.simulate(c, mx, phys, g, rollout.no_perturbation(batch)).distance)
+    fn, g = throughput.rollout_program(c, batch, mx)
     t0 = time.perf_counter()
     compiled = fn.lower(g).compile()
     compile_s = time.perf_counter() - t0

@@ -63,13 +63,18 @@ def raw_step(cfg, batch, steps):
     return timed(run, q)
 
 
-def full_rollout(cfg, batch, steps):
-    c = dataclasses.replace(cfg, trial_seconds=steps * TIMESTEP)
-    mx = rollout.make_mjx_model(c)
+def rollout_program(c, batch, mx=None):
+    """(jitted trials of `batch` robots under config `c` returning distances, their genomes:
+    initial populations tiled to `batch`); `mx`: another MJX model of `c`'s body."""
+    mx = rollout.make_mjx_model(c) if mx is None else mx
     g = jnp.tile(ga.init_population(c, jax.random.PRNGKey(0)), (batch // c.population + 1, 1))[:batch]
     phys = body.physics_from_config(c)
     run = xla.jit(lambda g: rollout.simulate(c, mx, phys, g, rollout.no_perturbation(batch)).distance)
-    return timed(run, g)
+    return run, g
+
+
+def full_rollout(cfg, batch, steps):
+    return timed(*rollout_program(dataclasses.replace(cfg, trial_seconds=steps * TIMESTEP), batch))
 
 
 def generations(cfg, batch, steps, gens=2):
