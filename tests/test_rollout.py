@@ -27,11 +27,17 @@ def test_real_rollout_is_finite_and_moves(genomes):
     assert np.abs(d).max() > 1e-3          # the robots do move
 
 
+def _distances(c, genomes, mx=None):
+    """Unperturbed trial distances of `genomes` under config `c` (freshly traced)."""
+    mx = rollout.make_mjx_model(c) if mx is None else mx
+    return np.asarray(jax.jit(lambda g: rollout.simulate(
+        c, mx, body.physics_from_config(c), g, rollout.no_perturbation(g.shape[0])).distance)(
+        jnp.asarray(genomes)))
+
+
 def test_unrolled_scan_simulates_the_same_trials(genomes):
     """`unroll` is a speed knob: the same trials to float32 rounding, not another physics."""
-    run = lambda c: np.asarray(jax.jit(lambda g: rollout.simulate(
-        c, rollout.make_mjx_model(c), body.physics_from_config(c), g,
-        rollout.no_perturbation(g.shape[0])).distance)(jnp.asarray(genomes)))
+    run = lambda c: _distances(c, genomes)
     short = dataclasses.replace(TINY, trial_seconds=0.2)
     np.testing.assert_allclose(run(dataclasses.replace(short, unroll=4)), run(short), atol=1e-5)
 
@@ -53,8 +59,7 @@ def test_fixed_trip_solver_loop_is_mjx_while_loop(genomes, monkeypatch):
     big = jnp.asarray(genomes.copy() * 6.0)       # vigorous: contacts and saturated servos
     short = dataclasses.replace(TINY, trial_seconds=0.2)
     assert short.unroll_solver is None and jax.default_backend() == "cpu"   # so: the loop
-    run = lambda c: np.asarray(jax.jit(lambda g: rollout.simulate(
-        c, mx, body.physics_from_config(c), g, rollout.no_perturbation(g.shape[0])).distance)(big))
+    run = lambda c: _distances(c, big, mx)
     fixed = run(short)
     np.testing.assert_allclose(run(dataclasses.replace(short, unroll_solver=True)), fixed,
                                atol=1e-6)
