@@ -10,8 +10,12 @@ Variants, in one process (XLA flags such as command buffers need a process each)
   loop      MJX-JAX's solver trips in a loop (`unroll_solver=False`, the default on a CPU)
   straight  the solver's and line search's trips with no loop (`unroll_solver=True`, the GPU's)
   cg        the conjugate-gradient solver instead of Newton (no Cholesky factorisation)
+  exact     straight, with the exact line search (`line_search="exact"`) instead of MJX's zoom
 
-    python benchmarks/profile_step.py --batch 30 --variants loop straight cg [--top 12]
+A second table splits each variant's kernels by the stage of MJX's step they were compiled from
+(MJX's own named scopes, plus scopes this script puts around the stages inside them).
+
+    python benchmarks/profile_step.py --batch 30 --variants loop straight cg exact [--top 12]
 """
 
 import argparse
@@ -38,19 +42,56 @@ from mujoco import mjx  # noqa: E402  (after mjx_quad, which hides MJX's Warp no
 
 import throughput  # noqa: E402  (benchmarks/throughput.py: the same rollout program)
 
-VARIANTS = ("default", "loop", "straight", "cg")
+VARIANTS = ("default", "loop", "straight", "cg", "exact")
+
+# Stages of MJX's step: (module, function) wrapped in a named scope of the function's name, so
+# that a kernel's op name says where in the step it comes from. MJX already names the top ones.
+_SCOPED = {"smooth": ("kinematics", "com_pos", "crb", "factor_m", "solve_m", "com_vel", "rne",
+                      "transmission"),
+           "collision_driver": ("collision",), "constraint": ("make_constraint",),
+           "passive": ("passive",),
+           "solver": ("_update_constraint", "_update_gradient", "_linesearch")}
+STAGES = ("fwd_position", "fwd_velocity", "fwd_actuation", "fwd_acceleration", "solve", "euler",
+          *(f for fs in _SCOPED.values() for f in fs))
 _META = re.compile(r'^\s+(?:ROOT )?%(\S+) = .*?metadata=\{op_name="([^"]*)"')
 NESTING = ("while", "conditional", "call")   # CPU thunks that contain other thunks
 
 
+def scope_stages() -> None:
+    """Wraps the stages in `_SCOPED` in named scopes (once; the physics is unchanged)."""
+    import functools
+    import importlib
+    for mod, fns in _SCOPED.items():
+        module = importlib.import_module(f"mujoco.mjx._src.{mod}")
+        for f in fns:
+            fn = getattr(module, f)
+            if getattr(fn, "_scoped", False):
+                continue
+
+            def scoped(*a, _fn=fn, _name=f, **k):
+                with jax.named_scope(_name):
+                    return _fn(*a, **k)
+            scoped._scoped = True
+            setattr(module, f, functools.wraps(fn)(scoped))
+
+
 def sources(hlo: str) -> dict[str, str]:
-    """HLO instruction name -> the tail of the JAX op name it was compiled from."""
+    """HLO instruction name -> the JAX op name it was compiled from."""
     out = {}
     for line in hlo.splitlines():
         m = _META.match(line)
         if m:
-            out[m.group(1)] = "/".join(m.group(2).split("/")[-2:])
+            out[m.group(1)] = m.group(2)
     return out
+
+
+def stage(op_name: str) -> str:
+    """The innermost stage of `STAGES` in a JAX op name ("other": the policy, the scan)."""
+    parts = op_name.split("/")
+    for p in reversed(parts):
+        if p in STAGES:
+            return p
+    return "other"
 
 
 def device_events(pb: str):
@@ -85,8 +126,9 @@ def busy_ns(events) -> float:
 
 
 def variant(cfg, name, batch, steps, top):
-    unroll = {"loop": False, "straight": True}.get(name, cfg.unroll_solver)
-    c = dataclasses.replace(cfg, trial_seconds=steps * TIMESTEP, unroll_solver=unroll)
+    unroll = {"loop": False, "straight": True, "exact": True}.get(name, cfg.unroll_solver)
+    c = dataclasses.replace(cfg, trial_seconds=steps * TIMESTEP, unroll_solver=unroll,
+                            **({"line_search": "exact"} if name == "exact" else {}))
     mx = rollout.make_mjx_model(c)
     if name == "cg":
         mx = mx.replace(opt=mx.opt.replace(solver=mjx.SolverType.CG))
@@ -108,6 +150,7 @@ def variant(cfg, name, batch, steps, top):
     row = {"variant": name, "compile (s)": compile_s, "ms/step (wall)": 1e3 * wall,
            "mean distance (m)": float(jnp.mean(dist))}
     by_op = collections.defaultdict(lambda: [0, 0.0])
+    by_stage = collections.defaultdict(lambda: [0, 0.0])
     if events:
         kernels = [e for e in events if not e[0].lower().startswith("memcpy")]
         row["kernels/step"] = len(kernels) / steps
@@ -118,12 +161,16 @@ def variant(cfg, name, batch, steps, top):
         row["busy share"] = row["busy ms/step"] / row["traced ms/step"]
         row["us/kernel"] = sum(e[3] for e in kernels) / max(1, len(kernels)) / 1e3
         for _, op, _, d in events:
-            by_op[op][0] += 1
-            by_op[op][1] += d
+            for acc in (by_op[op], by_stage[stage(names.get(op, ""))]):
+                acc[0] += 1
+                acc[1] += d
     ranked = sorted(by_op.items(), key=lambda kv: -kv[1][1])[:top]
-    table = [f"| {op} | `{names.get(op, '')}` | {n / steps:.1f} | {d / steps / 1e3:.1f} |"
+    tail = lambda op: "/".join(names.get(op, "").split("/")[-2:])
+    table = [f"| {op} | `{tail(op)}` | {n / steps:.1f} | {d / steps / 1e3:.1f} |"
              for op, (n, d) in ranked]
-    return row, table, on_gpu
+    stages = [f"| {k} | {n / steps:.1f} | {d / steps / 1e3:.1f} |"
+              for k, (n, d) in sorted(by_stage.items(), key=lambda kv: -kv[1][1])]
+    return row, (table, stages), on_gpu
 
 
 def main():
@@ -140,6 +187,7 @@ def main():
     dev = jax.devices()[0]
     print(f"{dev.device_kind} ({dev.platform}), impl {cfg.impl}, batch {a.batch}, {a.steps} steps, "
           f"solver {cfg.solver_iterations}/{cfg.ls_iterations}\n", flush=True)
+    scope_stages()
     rows, tops = [], []
     for name in a.variants:
         row, table, on_gpu = variant(cfg, name, a.batch, a.steps, a.top)
@@ -151,11 +199,14 @@ def main():
     for r in rows:
         print("| " + " | ".join(f"{r[k]:.3g}" if isinstance(r.get(k), float) else str(r.get(k, ""))
                                 for k in cols) + " |")
-    for name, table, on_gpu in tops:
+    for name, (table, stages), on_gpu in tops:
         where = "GPU kernels" if on_gpu else "host XLA thunks (no GPU trace)"
         print(f"\n{name}: the {len(table)} ops with the most {where} time, per step\n")
         print("| op | JAX op | launches/step | us/step |\n|---|---|---|---|")
         print("\n".join(table))
+        print(f"\n{name}: {where} by stage of the step (innermost scope), per step\n")
+        print("| stage | launches/step | us/step |\n|---|---|---|")
+        print("\n".join(stages))
 
 
 if __name__ == "__main__":

@@ -18,6 +18,7 @@ from mjx_quad import inputs as inputs_lib
 TASKS = ("walk", "stand")
 SYMMETRIES = ("two_networks", "single", "shared_outputs")
 IMPLS = ("jax", "warp")
+LINE_SEARCHES = ("zoom", "exact")
 PITCH_RANGE = (-0.45, 0.45)  # supported slopes (rise over run); the paper used -0.3 .. 0.2
 
 
@@ -69,6 +70,9 @@ class Config:
     unroll_solver: bool | None = None    # MJX-JAX's solver and line-search trips traced with no
                                          # loop (same physics; None: on a GPU, where it is 1.14-
                                          # 1.29x faster, not on a CPU, where it is slower)
+    line_search: str = "zoom"            # the solver's line search: "zoom" (MJX's, iterative, to
+                                         # ls_iterations) or "exact" (mjx_quad.line_search: the
+                                         # same minimum in one pass; MJX-JAX only)
     impl: str = "jax"                    # MJX physics: "jax" (MJX-JAX) or "warp" (MJX-Warp,
                                          # needs the `warp-lang` package; NVIDIA GPUs or CPU)
     # loop
@@ -153,7 +157,7 @@ class Config:
 
 # Fields added after checkpoints were first written, with the value a checkpoint lacking them
 # implies, so that older runs still resume.
-ADDED_FIELDS = {"impl": "jax", "unroll_solver": None}   # None: the same physics as before
+ADDED_FIELDS = {"impl": "jax", "unroll_solver": None, "line_search": "zoom"}   # None: the same physics as before
 
 # Fields that do not change what a run computes: a resumed run may set them differently.
 RESUME_FREE = ("checkpoint_every", "keep_checkpoints")
@@ -241,6 +245,10 @@ def _validate(c: Config) -> None:
         _fail("task", c.task, f"one of {TASKS}")
     if c.impl not in IMPLS:
         _fail("impl", c.impl, f"one of {IMPLS}")
+    if c.line_search not in LINE_SEARCHES:
+        _fail("line_search", c.line_search, f"one of {LINE_SEARCHES}")
+    if c.line_search == "exact" and c.impl != "jax":
+        _fail("line_search", c.line_search, "'zoom' with impl='warp' (the exact one is MJX-JAX's)")
     if c.unroll_solver is not None and not isinstance(c.unroll_solver, bool):
         _fail("unroll_solver", c.unroll_solver, "True, False or None (on a GPU only)")
     if c.symmetry not in SYMMETRIES:

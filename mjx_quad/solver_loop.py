@@ -13,10 +13,14 @@ trips, and each trip's fixed line-search scan, are traced one after another, so 
 loop at all. Same arithmetic; on a GPU fewer kernels and loop-carried copies (1.29x at batch 30),
 on a CPU slower.
 
+`step(..., line_search="exact")` (`Config.line_search`) swaps MJX's iterative line search for
+`line_search.linesearch`, which finds the same minimum in one pass.
+
 MJX's solver is reached through `mujoco.mjx._src.solver`, a private module: its `jax` name is
 replaced by a forwarder that changes only `lax.while_loop` (and, straight, `lax.scan`'s unrolling),
-and only inside `fixed_trips`. If a
-future MJX moves that loop, `step` falls back to the plain `mjx.step` (same results, slower).
+and only inside `fixed_trips`; its `_linesearch` by one that is MJX's own outside
+`exact_line_search`. If a future MJX moves these, `step` falls back to the plain `mjx.step` (same
+results, slower), or refuses `line_search="exact"`.
 """
 
 from __future__ import annotations
@@ -28,7 +32,10 @@ import jax
 import jax.numpy as jnp
 from mujoco import mjx
 
+from mjx_quad import line_search as exact_ls
+
 _state = threading.local()
+_ZOOM = None   # MJX's own line search, once installed
 
 
 def _masked_scan(cond_fun, body_fun, init_val, trips: int, straight: bool):
@@ -72,15 +79,25 @@ class _Jax:
         return getattr(jax, name)
 
 
+def _linesearch(m, d, ctx):
+    if getattr(_state, "exact", False):
+        return exact_ls.linesearch(m, d, ctx)
+    return _ZOOM(m, d, ctx)
+
+
 def _install() -> bool:
+    global _ZOOM
     try:
         from mujoco.mjx._src import solver
     except ImportError:
         return False
     if isinstance(getattr(solver, "jax", None), _Jax):
         return True
-    if getattr(solver, "jax", None) is not jax or not callable(getattr(solver, "solve", None)):
+    if (getattr(solver, "jax", None) is not jax or not callable(getattr(solver, "solve", None))
+            or not callable(getattr(solver, "_linesearch", None))):
         return False
+    _ZOOM = solver._linesearch
+    solver._linesearch = _linesearch
     solver.jax = _Jax()
     return True
 
@@ -104,15 +121,41 @@ def fixed_trips(n: int, straight: bool = False):
         _state.trips, _state.straight = before
 
 
-def step(m, d, straight: bool | None = False):
+@contextlib.contextmanager
+def exact_line_search(on: bool = True):
+    """While tracing inside this context, MJX-JAX's solver uses `line_search.linesearch`."""
+    before = getattr(_state, "exact", False)
+    _state.exact = bool(on)
+    try:
+        yield
+    finally:
+        _state.exact = before
+
+
+from mjx_quad.config import LINE_SEARCHES  # noqa: E402
+
+
+def step(m, d, straight: bool | None = False, line_search: str = "zoom"):
     """`mjx.step`, with MJX-JAX's solver loop as a fixed-trip scan (MJX-Warp: unchanged);
     `straight`: see `fixed_trips`; None: straight when JAX's default backend is a GPU (there 1.29x
-    faster at batch 30 and 1.14x at 16,384, H200; on a CPU slower)."""
+    faster at batch 30 and 1.14x at 16,384, H200; on a CPU slower). `line_search`: "zoom" (MJX's)
+    or "exact" (`line_search.linesearch`; MJX-JAX only)."""
+    if line_search not in LINE_SEARCHES:
+        raise ValueError(f"line_search must be one of {LINE_SEARCHES}, got {line_search!r}")
     if straight is None:
         straight = jax.default_backend() == "gpu"
+    jax_impl = INSTALLED and m.impl == mjx.Impl.JAX
+    exact = line_search == "exact"
+    if exact:
+        why = "it needs MJX-JAX (impl='jax')" if m.impl != mjx.Impl.JAX else (
+            "this MJX's solver could not be patched" if not INSTALLED else exact_ls.supports(m))
+        if why:
+            raise ValueError(f"line_search='exact' cannot be used here: {why}")
+    if not jax_impl:
+        return mjx.step(m, d)   # MJX-Warp, or an MJX whose solver could not be patched
     iterations = m.opt.iterations
-    if not (INSTALLED and m.impl == mjx.Impl.JAX and isinstance(iterations, int)
-            and iterations >= 2):
-        return mjx.step(m, d)   # MJX-Warp, or a solver without the loop (1 iteration)
-    with fixed_trips(iterations, straight):
-        return mjx.step(m, d)
+    with exact_line_search(exact):
+        if isinstance(iterations, int) and iterations >= 2:
+            with fixed_trips(iterations, straight):
+                return mjx.step(m, d)
+        return mjx.step(m, d)   # a solver without the loop (1 iteration)

@@ -99,6 +99,7 @@ INVALID = {
     "task": _text_not_in(("walk", "stand")),
     "symmetry": _text_not_in(("two_networks", "single", "shared_outputs")),
     "impl": _text_not_in(("jax", "warp")),
+    "line_search": _text_not_in(("zoom", "exact")),
     "unroll_solver": st.one_of(st.integers(0, 1), st.text(max_size=3), st.floats(0, 1)),
     "hidden": st.one_of(st.integers(-100, 0), st.floats(1.5, 4.5), st.just("4")),
     "inputs": st.one_of(_text_not_in(tuple(INPUT_PRESETS)), st.just(()),

@@ -63,7 +63,7 @@ def test_fixed_trip_solver_loop_is_mjx_while_loop(genomes, monkeypatch):
     fixed = run(short)
     np.testing.assert_allclose(run(dataclasses.replace(short, unroll_solver=True)), fixed,
                                atol=1e-6)
-    monkeypatch.setattr(solver_loop, "step", lambda m, d, straight=None: mjx.step(m, d))
+    monkeypatch.setattr(solver_loop, "step", lambda m, d, *a: mjx.step(m, d))
     np.testing.assert_array_equal(run(short), fixed)
     assert np.abs(fixed).max() > 1e-4
     with pytest.raises(ValueError, match="n >= 1"):

@@ -1,0 +1,76 @@
+"""An exact line search for MJX-JAX's constraint solver (`Config.line_search="exact"`).
+
+Along a search direction s, the solver's cost is convex and piecewise quadratic in the step
+alpha: the Gauss term plus, for each constraint row i that is active (its Jaref + alpha Jv_i < 0,
+or always for equality and friction-loss-free rows), 0.5 D_i (Jaref_i + alpha Jv_i)^2. Its
+derivative is continuous, piecewise linear and non-decreasing, with kinks only where a row's
+activity flips, at alpha = -Jaref_i / Jv_i. So the minimum is found without iterating: the
+derivative at every kink (one rows x rows reduction) brackets the minimum between two adjacent
+kinks, where the active set is fixed and the minimum is one division.
+
+MJX's own line search (`zoom`, MuJoCo's) brackets and bisects towards the same minimum, up to
+`ls_iterations` trips of three evaluations each stopped at `ls_tolerance`; on a GPU each trip is a
+few kernels, and a step runs 4 solver iterations of up to 6 trips. This replaces them with a
+handful of kernels. It is the converged line search, so what it changes is only how far from
+the minimum a step stops: pyramidal friction cones without friction loss only (this robot's
+model); anything else is refused by `supports`.
+"""
+
+from __future__ import annotations
+
+import jax.numpy as jnp
+import mujoco
+
+_MINVAL = mujoco.mjMINVAL
+
+
+def supports(m) -> str | None:
+    """None if `exact` applies to the MJX-JAX model `m`, else why not."""
+    from mujoco import mjx
+    if m.opt.cone != mjx.ConeType.PYRAMIDAL:
+        return "it needs pyramidal friction cones (the model has elliptic ones)"
+    impl = m._impl
+    if bool(impl.dof_hasfrictionloss.any()) or bool(impl.tendon_hasfrictionloss.any()):
+        return "it does not handle friction loss (the model has some)"
+    return None
+
+
+def minimise(jaref, jv, efc_d, always, gauss_lin, gauss_quad):
+    """The step alpha that minimises gauss_lin alpha + gauss_quad alpha^2 + sum over active rows
+    of 0.5 efc_d (jaref + alpha jv)^2, a row active where jaref + alpha jv < 0 or `always`."""
+    lin = efc_d * jv * jaref               # each row's derivative: lin + 2 alpha quad
+    quad = 0.5 * efc_d * jv * jv
+    kinked = (jv != 0) & ~always
+    kink = jnp.where(kinked, -jaref / jnp.where(kinked, jv, 1.0), 0.0)
+    # The derivative at every kink k (rows i on the last axis); a row's own kink adds ~0 there.
+    x = jaref[None, :] + kink[:, None] * jv[None, :]
+    on = (x < 0) | always[None, :]
+    slope = (gauss_lin + 2 * kink * gauss_quad
+             + jnp.sum(jnp.where(on, lin[None, :] + 2 * kink[:, None] * quad[None, :], 0.0), -1))
+    lo = jnp.max(jnp.where(kinked & (slope <= 0), kink, -jnp.inf))
+    hi = jnp.min(jnp.where(kinked & (slope > 0), kink, jnp.inf))
+    # A point strictly between the two kinks, where the active set is the minimum's.
+    lo_f, hi_f = jnp.isfinite(lo), jnp.isfinite(hi)
+    inner = jnp.where(lo_f & hi_f, 0.5 * (lo + hi),
+                      jnp.where(lo_f, lo + jnp.maximum(1.0, jnp.abs(lo)),
+                                jnp.where(hi_f, hi - jnp.maximum(1.0, jnp.abs(hi)), 0.0)))
+    on = ((jaref + inner * jv) < 0) | always
+    num = gauss_lin + jnp.sum(jnp.where(on, lin, 0.0))
+    den = 2 * (gauss_quad + jnp.sum(jnp.where(on, quad, 0.0)))
+    alpha = jnp.where(den > _MINVAL, -num / jnp.maximum(den, _MINVAL), 0.0)
+    return jnp.clip(alpha, lo, hi)         # rounding may put it a hair outside the bracket
+
+
+def linesearch(m, d, ctx):
+    """Drop-in for `mujoco.mjx._src.solver._linesearch`: moves `ctx` (qacc, Ma, Jaref) to the
+    exact minimum along `ctx.search`."""
+    from mujoco.mjx._src import support
+    impl = d._impl
+    mv = support.mul_m(m, d, ctx.search)
+    jv = impl.efc_J @ ctx.search
+    always = jnp.arange(jv.shape[0]) < impl.ne + impl.nf
+    gauss_lin = jnp.dot(ctx.search, ctx.Ma) - jnp.dot(ctx.search, d.qfrc_smooth)
+    gauss_quad = 0.5 * jnp.dot(ctx.search, mv)
+    alpha = minimise(ctx.Jaref, jv, impl.efc_D, always, gauss_lin, gauss_quad)
+    return ctx.replace(qacc=ctx.qacc + alpha * ctx.search, Ma=ctx.Ma + alpha * mv,
+                       Jaref=ctx.Jaref + alpha * jv)

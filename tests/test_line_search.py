@@ -1,0 +1,90 @@
+"""The exact line search (`Config.line_search="exact"`): the minimum of the solver's cost along
+a search direction, and the same physics as MJX's own line search run to convergence."""
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from mjx_quad import Config, ConfigError, ga, line_search, rollout, solver_loop
+
+from conftest import TINY
+from test_rollout import _distances
+
+
+def _cost(alpha, jaref, jv, efc_d, always, lin, quad):
+    x = jaref + alpha[..., None] * jv
+    on = (x < 0) | always
+    return lin * alpha + quad * alpha ** 2 + 0.5 * np.sum(np.where(on, efc_d * x * x, 0.0), -1)
+
+
+def test_minimise_finds_the_minimum_of_a_piecewise_quadratic():
+    """Against a dense scan of the cost, on random problems with always-active rows, rows with
+    no kink (Jv = 0), and minima left or right of every kink."""
+    rng = np.random.default_rng(0)
+    n, rows = 200, 24
+    jaref = rng.normal(0, 1, (n, rows)) * rng.choice([0.01, 1.0, 100.0], (n, 1))
+    jv = rng.normal(0, 1, (n, rows)) * (rng.random((n, rows)) > 0.2)
+    efc_d = rng.uniform(0.1, 10, (n, rows))
+    always = rng.random((n, rows)) < 0.1
+    lin = rng.normal(0, 3, n)
+    quad = rng.uniform(1e-3, 2, n)
+    args = [a.astype(np.float32) if a.dtype != bool else a
+            for a in (jaref, jv, efc_d, always, lin, quad)]
+    alpha = np.asarray(jax.jit(jax.vmap(line_search.minimise))(*args), np.float64)
+    assert alpha.shape == (n,) and np.all(np.isfinite(alpha))
+    best = _cost(alpha, jaref, jv, efc_d, always, lin, quad)
+    span = np.abs(alpha)[:, None] + 1.0
+    grid = alpha[:, None] + span * np.linspace(-1, 1, 4001)[None, :]
+    scan = _cost(grid.T, *(a for a in (jaref, jv, efc_d, always, lin, quad))).T.min(1)
+    scale = 1.0 + np.abs(best)
+    assert np.all(best <= scan + 1e-4 * scale)     # no grid point does better
+    h = 1e-3 * span[:, 0]                          # and it is a minimum, not just low
+    left = _cost(alpha - h, jaref, jv, efc_d, always, lin, quad)
+    right = _cost(alpha + h, jaref, jv, efc_d, always, lin, quad)
+    assert np.all(best <= np.minimum(left, right) + 1e-5 * scale)
+
+
+@pytest.fixture(scope="module")
+def vigorous():
+    return np.asarray(ga.init_population(TINY, jax.random.PRNGKey(0))) * 6.0
+
+
+def test_exact_line_search_is_mjx_line_search_converged(vigorous):
+    """One step from contact-rich states: the exact line search lands where MJX's zoom search
+    does when it is given iterations and tolerance to converge; whole short trials agree."""
+    from mujoco import mjx
+    short = dataclasses.replace(TINY, trial_seconds=0.3)
+    mx = rollout.make_mjx_model(short)
+    zoom, exact = _distances(short, vigorous, mx), _distances(
+        dataclasses.replace(short, line_search="exact"), vigorous, mx)
+    assert np.abs(zoom).max() > 1e-3
+    np.testing.assert_allclose(exact, zoom, atol=2e-4)
+    conv = mx.replace(opt=mx.opt.replace(iterations=60, ls_iterations=50, tolerance=1e-10,
+                                         ls_tolerance=1e-5))
+    d = mjx.make_data(mx)
+    rng = np.random.default_rng(1)
+    qvel = jnp.asarray(rng.normal(0, 3, (8, mx.nv)), jnp.float32)   # crashing into the floor
+    states = jax.vmap(lambda v: d.replace(qvel=v, qpos=d.qpos.at[2].set(0.12)))(qvel)
+    solve = lambda m, ls: np.asarray(jax.jit(jax.vmap(
+        lambda s: solver_loop.step(m, s, False, ls).qacc))(states))
+    rel = lambda a, b: (np.abs(a - b).max(-1) / np.abs(b).max(-1)).max()
+    ref = solve(conv, "zoom")
+    assert np.abs(ref).max() > 1.0 and rel(solve(conv, "exact"), ref) < 1e-4
+    # At the default 4 iterations neither has converged (here up to 1.7x off), and still the
+    # two agree: the 6 zoom trips had already found the line's minimum.
+    assert rel(solve(mx, "exact"), solve(mx, "zoom")) < 1e-4
+
+
+def test_exact_line_search_refuses_what_it_does_not_handle():
+    from mujoco import mjx
+    with pytest.raises(ConfigError, match="line_search"):
+        Config(line_search="exact", impl="warp")
+    mx = rollout.make_mjx_model(TINY)
+    elliptic = mx.replace(opt=mx.opt.replace(cone=mjx.ConeType.ELLIPTIC))
+    with pytest.raises(ValueError, match="pyramidal"):
+        solver_loop.step(elliptic, mjx.make_data(mx), False, "exact")
+    with pytest.raises(ValueError, match="line_search"):
+        solver_loop.step(mx, mjx.make_data(mx), False, "bisect")
