@@ -6,7 +6,7 @@ same order, then with the batch rolled by `--shift` places (each trial moves to 
 its own perturbation with it). Chaos turns any rounding difference into centimetres, so the
 columns are the largest |difference| in distance over the batch.
 
-    python benchmarks/determinism.py --impls jax warp --batch 30
+    python benchmarks/determinism.py --impls jax warp --batch 30 [--line-searches zoom exact]
 """
 
 import argparse
@@ -28,6 +28,8 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--result", default="examples/walk-h100-seed3", help="a saved Result")
     ap.add_argument("--impls", nargs="+", default=["jax"], choices=["jax", "warp"])
+    ap.add_argument("--line-searches", nargs="+", default=["zoom"], choices=["zoom", "exact"],
+                    help="MJX-JAX rows for each (MJX-Warp: zoom only)")
     ap.add_argument("--batch", type=int, default=30)
     ap.add_argument("--shift", type=int, default=7)
     ap.add_argument("--angle", type=float, default=0.01)
@@ -38,11 +40,12 @@ def main() -> None:
     flags = os.environ.get("XLA_FLAGS", "")
     print(f"walker {a.result}, batch {a.batch}, device {jax.devices()[0].device_kind}, "
           f"XLA_FLAGS={flags!r}\n")
-    print("| impl | mean distance (m) | max diff, same batch again (m) | max diff, batch rolled "
+    print("| impl | line search | mean distance (m) | max diff, same batch again (m) | max diff, batch rolled "
           f"by {a.shift} (m) | identical again | s |")
-    print("|---|---|---|---|---|---|")
-    for impl in a.impls:
-        cfg = dataclasses.replace(r.config, impl=impl)
+    print("|---|---|---|---|---|---|---|")
+    rows = [(i, ls) for i in a.impls for ls in a.line_searches if i == "jax" or ls == "zoom"]
+    for impl, ls in rows:
+        cfg = dataclasses.replace(r.config, impl=impl, line_search=ls)
         mx = rollout.make_mjx_model(cfg)
         phys = body.physics_from_config(cfg)
         run = jax.jit(lambda g, p, cfg=cfg, mx=mx, phys=phys:
@@ -52,7 +55,7 @@ def main() -> None:
         d2 = np.asarray(run(genomes, pert))
         rolled = jax.tree.map(lambda x: jnp.roll(x, a.shift, axis=0), pert)
         d3 = np.roll(np.asarray(run(genomes, rolled)), -a.shift)
-        print(f"| {impl} | {d1.mean():.4f} | {np.abs(d2 - d1).max():.2e} | "
+        print(f"| {impl} | {ls} | {d1.mean():.4f} | {np.abs(d2 - d1).max():.2e} | "
               f"{np.abs(d3 - d1).max():.2e} | {bool(np.array_equal(d1, d2))} | "
               f"{time.perf_counter() - t0:.0f} |", flush=True)
 
