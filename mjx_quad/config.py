@@ -157,7 +157,7 @@ class Config:
 
 # Fields added after checkpoints were first written, with the value a checkpoint lacking them
 # implies, so that older runs still resume.
-ADDED_FIELDS = {"impl": "jax", "unroll_solver": None, "line_search": "zoom"}   # None: the same physics as before
+ADDED_FIELDS = {"impl": "jax", "unroll_solver": None, "line_search": "zoom"}
 
 # Fields that do not change what a run computes: a resumed run may set them differently.
 RESUME_FREE = ("checkpoint_every", "keep_checkpoints")

@@ -1,8 +1,8 @@
 """An exact line search for MJX-JAX's constraint solver (`Config.line_search="exact"`).
 
 Along a search direction s, the solver's cost is convex and piecewise quadratic in the step
-alpha: the Gauss term plus, for each constraint row i that is active (its Jaref + alpha Jv_i < 0,
-or always for equality and friction-loss-free rows), 0.5 D_i (Jaref_i + alpha Jv_i)^2. Its
+alpha: the Gauss term plus, for each constraint row i that is active (its Jaref_i + alpha Jv_i < 0,
+or always, for equality rows), 0.5 D_i (Jaref_i + alpha Jv_i)^2. Its
 derivative is continuous, piecewise linear and non-decreasing, with kinks only where a row's
 activity flips, at alpha = -Jaref_i / Jv_i. So the minimum is found without iterating: the
 derivative at every kink (one rows x rows reduction) brackets the minimum between two adjacent

@@ -33,6 +33,7 @@ import jax.numpy as jnp
 from mujoco import mjx
 
 from mjx_quad import line_search as exact_ls
+from mjx_quad.config import LINE_SEARCHES
 
 _state = threading.local()
 _ZOOM = None   # MJX's own line search, once installed
@@ -130,9 +131,6 @@ def exact_line_search(on: bool = True):
         yield
     finally:
         _state.exact = before
-
-
-from mjx_quad.config import LINE_SEARCHES  # noqa: E402
 
 
 def step(m, d, straight: bool | None = False, line_search: str = "zoom"):
