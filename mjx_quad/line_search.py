@@ -11,7 +11,7 @@ kinks, where the active set is fixed and the minimum is one division.
 MJX's own line search (`zoom`, MuJoCo's) brackets and bisects towards the same minimum, up to
 `ls_iterations` trips of three evaluations each stopped at `ls_tolerance`; on a GPU each trip is a
 few kernels, and a step runs 4 solver iterations of up to 6 trips. This replaces them with a
-handful of kernels. It is the converged line search, so what it changes is only how far from
+handful of kernels (the GPU gain is predicted, not yet measured: benchmarks/RESULTS.md). It is the converged line search, so what it changes is only how far from
 the minimum a step stops: pyramidal friction cones without friction loss only (this robot's
 model); anything else is refused by `supports`.
 """
