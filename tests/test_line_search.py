@@ -58,10 +58,13 @@ def test_exact_line_search_is_mjx_line_search_converged(vigorous):
     from mujoco import mjx
     short = dataclasses.replace(TINY, trial_seconds=0.3)
     mx = rollout.make_mjx_model(short)
-    zoom, exact = _distances(short, vigorous, mx), _distances(
-        dataclasses.replace(short, line_search="exact"), vigorous, mx)
+    exact_cfg = dataclasses.replace(short, line_search="exact")
+    zoom, exact = _distances(short, vigorous, mx), _distances(exact_cfg, vigorous, mx)
     assert np.abs(zoom).max() > 1e-3
     np.testing.assert_allclose(exact, zoom, atol=2e-4)
+    # the GPU's form: the solver's trips traced with no loop
+    straight = _distances(dataclasses.replace(exact_cfg, unroll_solver=True), vigorous, mx)
+    np.testing.assert_allclose(straight, exact, atol=1e-5)
     conv = mx.replace(opt=mx.opt.replace(iterations=60, ls_iterations=50, tolerance=1e-10,
                                          ls_tolerance=1e-5))
     d = mjx.make_data(mx)
