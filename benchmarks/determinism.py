@@ -21,7 +21,7 @@ import jax.numpy as jnp
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
-from mjx_quad import Result, analysis, body, rollout  # noqa: E402
+from mjx_quad import Result, analysis, body, rollout, xla  # noqa: E402
 
 
 def main() -> None:
@@ -40,15 +40,15 @@ def main() -> None:
     flags = os.environ.get("XLA_FLAGS", "")
     print(f"walker {a.result}, batch {a.batch}, device {jax.devices()[0].device_kind}, "
           f"XLA_FLAGS={flags!r}\n")
-    print("| impl | line search | mean distance (m) | max diff, same batch again (m) | max diff, batch rolled "
-          f"by {a.shift} (m) | identical again | s |")
+    print("| impl | line search | mean distance (m) | max diff, same batch again (m) | "
+          f"max diff, batch rolled by {a.shift} (m) | identical again | s |")
     print("|---|---|---|---|---|---|---|")
     rows = [(i, ls) for i in a.impls for ls in a.line_searches if i == "jax" or ls == "zoom"]
     for impl, ls in rows:
         cfg = dataclasses.replace(r.config, impl=impl, line_search=ls)
         mx = rollout.make_mjx_model(cfg)
         phys = body.physics_from_config(cfg)
-        run = jax.jit(lambda g, p, cfg=cfg, mx=mx, phys=phys:
+        run = xla.jit(lambda g, p, cfg=cfg, mx=mx, phys=phys:
                       rollout.simulate(cfg, mx, phys, g, p).distance)
         t0 = time.perf_counter()
         d1 = np.asarray(run(genomes, pert))
