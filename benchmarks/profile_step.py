@@ -128,7 +128,7 @@ def busy_ns(events) -> float:
 def variant(cfg, name, batch, steps, top):
     unroll = {"loop": False, "straight": True, "exact": True}.get(name, cfg.unroll_solver)
     c = dataclasses.replace(cfg, trial_seconds=steps * TIMESTEP, unroll_solver=unroll,
-                            **({"line_search": "exact"} if name == "exact" else {}))
+                            line_search="exact" if name == "exact" else cfg.line_search)
     mx = rollout.make_mjx_model(c)
     if name == "cg":
         mx = mx.replace(opt=mx.opt.replace(solver=mjx.SolverType.CG))

@@ -1,32 +1,33 @@
 """An exact line search for MJX-JAX's constraint solver (`Config.line_search="exact"`).
 
 Along a search direction s, the solver's cost is convex and piecewise quadratic in the step
-alpha: the Gauss term plus, for each constraint row i that is active (its Jaref_i + alpha Jv_i < 0,
-or always, for equality rows), 0.5 D_i (Jaref_i + alpha Jv_i)^2. Its
-derivative is continuous, piecewise linear and non-decreasing, with kinks only where a row's
-activity flips, at alpha = -Jaref_i / Jv_i. So the minimum is found without iterating: the
+alpha: the Gauss term plus, for each constraint row i that is active (its Jaref_i + alpha Jv_i
+< 0, or always, for equality rows), 0.5 D_i (Jaref_i + alpha Jv_i)^2. Its derivative is
+continuous, piecewise linear and non-decreasing, with kinks only where a row's activity flips, at
+alpha = -Jaref_i / Jv_i. So the minimum is found without iterating: the
 derivative at every kink (one rows x rows reduction) brackets the minimum between two adjacent
 kinks, where the active set is fixed and the minimum is one division.
 
 MJX's own line search (`zoom`, MuJoCo's) brackets and bisects towards the same minimum, up to
 `ls_iterations` trips of three evaluations each stopped at `ls_tolerance`; on a GPU each trip is a
 few kernels, and a step runs 4 solver iterations of up to 6 trips. This replaces them with a
-handful of kernels (the GPU gain is predicted, not yet measured: benchmarks/RESULTS.md). It is the converged line search, so what it changes is only how far from
-the minimum a step stops: pyramidal friction cones without friction loss only (this robot's
-model); anything else is refused by `supports`.
+handful of kernels (the GPU gain is predicted, not yet measured: benchmarks/RESULTS.md). It is
+the converged line search, so what it changes is only how far from the minimum a step stops:
+pyramidal friction cones without friction loss only (this robot's model); anything else is
+refused by `supports`.
 """
 
 from __future__ import annotations
 
 import jax.numpy as jnp
 import mujoco
+from mujoco import mjx
 
 _MINVAL = mujoco.mjMINVAL
 
 
 def supports(m) -> str | None:
     """None if `exact` applies to the MJX-JAX model `m`, else why not."""
-    from mujoco import mjx
     if m.opt.cone != mjx.ConeType.PYRAMIDAL:
         return "it needs pyramidal friction cones (the model has elliptic ones)"
     impl = m._impl

@@ -142,14 +142,13 @@ def step(m, d, straight: bool | None = False, line_search: str = "zoom"):
         raise ValueError(f"line_search must be one of {LINE_SEARCHES}, got {line_search!r}")
     if straight is None:
         straight = jax.default_backend() == "gpu"
-    jax_impl = INSTALLED and m.impl == mjx.Impl.JAX
     exact = line_search == "exact"
     if exact:
-        why = "it needs MJX-JAX (impl='jax')" if m.impl != mjx.Impl.JAX else (
-            "this MJX's solver could not be patched" if not INSTALLED else exact_ls.supports(m))
+        why = ("it needs MJX-JAX (impl='jax')" if m.impl != mjx.Impl.JAX else
+               "this MJX's solver could not be patched" if not INSTALLED else exact_ls.supports(m))
         if why:
             raise ValueError(f"line_search='exact' cannot be used here: {why}")
-    if not jax_impl:
+    if not (INSTALLED and m.impl == mjx.Impl.JAX):
         return mjx.step(m, d)   # MJX-Warp, or an MJX whose solver could not be patched
     iterations = m.opt.iterations
     with exact_line_search(exact):

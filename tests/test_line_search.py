@@ -38,7 +38,7 @@ def test_minimise_finds_the_minimum_of_a_piecewise_quadratic():
     best = _cost(alpha, jaref, jv, efc_d, always, lin, quad)
     span = np.abs(alpha)[:, None] + 1.0
     grid = alpha[:, None] + span * np.linspace(-1, 1, 4001)[None, :]
-    scan = _cost(grid.T, *(a for a in (jaref, jv, efc_d, always, lin, quad))).T.min(1)
+    scan = _cost(grid.T, jaref, jv, efc_d, always, lin, quad).T.min(1)
     scale = 1.0 + np.abs(best)
     assert np.all(best <= scan + 1e-4 * scale)     # no grid point does better
     h = 1e-3 * span[:, 0]                          # and it is a minimum, not just low
