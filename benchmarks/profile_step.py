@@ -11,6 +11,9 @@ Variants, in one process (XLA flags such as command buffers need a process each)
   straight  the solver's and line search's trips with no loop (`unroll_solver=True`, the GPU's)
   cg        the conjugate-gradient solver instead of Newton (no Cholesky factorisation)
   exact     straight, with the exact line search (`line_search="exact"`) instead of MJX's zoom
+Any of them with "+cc" (e.g. `exact+cc`): compiled with XLA's CUDA-graph scheduling mode
+CONCURRENT, so independent kernels of the step's graphs may run at once (XLA's default, LHS, runs
+them one after another); the same program otherwise.
 
 A second table splits each variant's kernels by the stage of MJX's step they were compiled from
 (MJX's own named scopes, plus scopes this script puts around the stages inside them).
@@ -35,7 +38,7 @@ sys.path.insert(0, str(ROOT / "benchmarks"))
 import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 
-from mjx_quad import Config, rollout  # noqa: E402
+from mjx_quad import Config, rollout, xla  # noqa: E402
 from mjx_quad.cli import parse_assignments  # noqa: E402
 from mjx_quad.config import TIMESTEP  # noqa: E402
 from mujoco import mjx  # noqa: E402  (after mjx_quad, which hides MJX's Warp notice)
@@ -43,6 +46,7 @@ from mujoco import mjx  # noqa: E402  (after mjx_quad, which hides MJX's Warp no
 import throughput  # noqa: E402  (benchmarks/throughput.py: the same rollout program)
 
 VARIANTS = ("default", "loop", "straight", "cg", "exact")
+CONCURRENT = {"xla_gpu_command_buffer_scheduling_mode": "CONCURRENT"}
 
 # Stages of MJX's step: (module, function) wrapped in a named scope of the function's name, so
 # that a kernel's op name says where in the step it comes from. MJX already names the top ones.
@@ -126,6 +130,12 @@ def busy_ns(events) -> float:
 
 
 def variant(cfg, name, batch, steps, top):
+    base, _, mode = name.partition("+")
+    with xla.extra_options(**(CONCURRENT if mode == "cc" else {})):
+        return _variant(cfg, base, name, batch, steps, top)
+
+
+def _variant(cfg, name, label, batch, steps, top):
     unroll = {"loop": False, "straight": True, "exact": True}.get(name, cfg.unroll_solver)
     c = dataclasses.replace(cfg, trial_seconds=steps * TIMESTEP, unroll_solver=unroll,
                             line_search="exact" if name == "exact" else cfg.line_search)
@@ -147,7 +157,7 @@ def variant(cfg, name, batch, steps, top):
         jax.profiler.stop_trace()
         pb = sorted(glob.glob(f"{tmp}/**/*.xplane.pb", recursive=True))
         events, on_gpu = device_events(pb[-1]) if pb else ([], False)
-    row = {"variant": name, "compile (s)": compile_s, "ms/step (wall)": 1e3 * wall,
+    row = {"variant": label, "compile (s)": compile_s, "ms/step (wall)": 1e3 * wall,
            "mean distance (m)": float(jnp.mean(dist))}
     by_op = collections.defaultdict(lambda: [0, 0.0])
     by_stage = collections.defaultdict(lambda: [0, 0.0])
@@ -177,12 +187,13 @@ def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--batch", type=int, default=30)
     ap.add_argument("--steps", type=int, default=100)
-    ap.add_argument("--variants", nargs="+", default=["default"], choices=VARIANTS)
+    ap.add_argument("--variants", nargs="+", default=["default"],
+                    choices=[*VARIANTS, *(f"{v}+cc" for v in VARIANTS)])
     ap.add_argument("--top", type=int, default=12)
     ap.add_argument("--set", action="append", default=[], help="Config field=value")
     a = ap.parse_args()
     cfg = Config(**parse_assignments(a.set))
-    if cfg.impl != "jax" and set(a.variants) - {"default"}:
+    if cfg.impl != "jax" and {v.partition("+")[0] for v in a.variants} - {"default"}:
         ap.error("the loop, straight and cg variants change MJX-JAX's solver: use impl=jax")
     dev = jax.devices()[0]
     print(f"{dev.device_kind} ({dev.platform}), impl {cfg.impl}, batch {a.batch}, {a.steps} steps, "

@@ -13,6 +13,7 @@ XLA's default. GPUs get no options.
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import os
 
@@ -41,8 +42,27 @@ def options() -> dict:
     return dict(_accepted(jax.default_backend()))
 
 
+_EXTRA: list[dict] = []
+
+
+@contextlib.contextmanager
+def extra_options(**opts):
+    """Adds XLA compile options (e.g. `xla_gpu_command_buffer_scheduling_mode="CONCURRENT"`) to
+    the programs `jit` wraps inside this context: per-program A/B runs of XLA settings in one
+    process, which XLA_FLAGS (read once, at start) cannot give."""
+    _EXTRA.append(dict(opts))
+    try:
+        yield
+    finally:
+        _EXTRA.pop()
+
+
 def jit(fn=None, **kwargs):
-    """`jax.jit(fn, **kwargs)` with `options()` (also usable as a bare decorator)."""
+    """`jax.jit(fn, **kwargs)` with `options()` and any `extra_options` (also usable as a bare
+    decorator)."""
     if fn is None:
         return functools.partial(jit, **kwargs)
-    return jax.jit(fn, compiler_options=options(), **kwargs)
+    opts = options()
+    for extra in _EXTRA:
+        opts.update(extra)
+    return jax.jit(fn, compiler_options=opts, **kwargs)

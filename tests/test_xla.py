@@ -1,4 +1,5 @@
 import jax
+import pytest
 from mujoco import mjx
 
 from mjx_quad import rollout, xla
@@ -30,3 +31,13 @@ def test_jit_as_bare_and_configured_decorator():
         return x * n
 
     assert float(f(1.0)) == 2.0 and float(g(2.0, 3)) == 6.0
+
+
+def test_extra_options_reach_the_programs_jit_makes_inside():
+    """`extra_options` adds compile options to programs wrapped inside it, and only there."""
+    with xla.extra_options(xla_bogus_option_for_a_test="1"):
+        f = xla.jit(lambda x: x + 1)
+    g = xla.jit(lambda x: x + 1)
+    with pytest.raises(Exception, match="xla_bogus_option_for_a_test"):   # XLA refuses it
+        f.lower(1.0).compile()
+    assert float(g(1.0)) == 2.0
