@@ -15,6 +15,7 @@ import contextlib
 import dataclasses
 import functools
 import os
+import threading
 import time
 import warnings
 from pathlib import Path
@@ -181,6 +182,7 @@ def evolve(cfg: Config, *, progress: Callable[[str], None] | None = print, mj_mo
     report = progress if progress is not None else (lambda line: warnings.warn(line, stacklevel=3))
     info = progress if progress is not None else (lambda line: None)
     t_start = time.perf_counter()
+    retrial_mx = None if mj_model is None else mx
     with contextlib.ExitStack() as stack:
         store = _open_store(cfg, checkpoint_dir, resume, stack)
         state, chunks, start = init_state(cfg), [], 0
@@ -189,6 +191,7 @@ def evolve(cfg: Config, *, progress: Callable[[str], None] | None = print, mj_mo
         stop = stack.enter_context(ckpt.StopOnSignal(enabled=store is not None))
         every = checkpoint_period(cfg, length)
         n_chunks, compile_s = cfg.generations // length, None
+        warm = _precompile_retrials(cfg, retrial_mx)
         for c, state, metrics, dt in run_chunks(run, state, params, start // length, n_chunks):
             compile_s = dt if compile_s is None else compile_s
             chunks.append(metrics)
@@ -202,7 +205,9 @@ def evolve(cfg: Config, *, progress: Callable[[str], None] | None = print, mj_mo
             if stop.requested and not done:
                 raise ckpt.Interrupted(gen, store.run_dir, stop.signal_name)
     history = _history(chunks)
-    fragility = retrial(cfg, np.asarray(state.best_genome), mx=None if mj_model is None else mx)
+    if warm is not None:
+        warm.join()
+    fragility = retrial(cfg, np.asarray(state.best_genome), mx=retrial_mx)
     if progress is not None:
         progress(fragility_line(float(state.best_fitness), int(state.best_generation), fragility))
     for line in instability_warnings(cfg, history, int(state.best_generation)):
@@ -378,6 +383,36 @@ def _score_for(cfg: Config):
     return xla.jit(lambda phys, g, k: rollout.score(cfg, mx, phys, g, k))
 
 
+def precompile(fn, *args) -> threading.Thread:
+    """Compiles the jitted `fn` for `args` in a background thread, so that a program needed later
+    (the end-of-run re-trials) compiles while the generations run: XLA compiles without holding
+    Python's lock, and a later call of `fn` on arguments of the same types reuses the program.
+    Join the thread before that call (else it compiles a second time). An error here is left for
+    that call to raise."""
+    def work():
+        try:
+            fn.lower(*args).compile()
+        except Exception:   # noqa: BLE001  (the call after `join` raises it, with its traceback)
+            pass
+    thread = threading.Thread(target=work, name="mjx_quad-precompile", daemon=True)
+    thread.start()
+    return thread
+
+
+def _host_idle_while_running() -> bool:
+    return jax.default_backend() == "gpu"
+
+
+def _precompile_retrials(cfg: Config, mx) -> threading.Thread | None:
+    """On a GPU, starts compiling the end-of-run re-trials' program (36-40 s for a GPU's
+    straight-traced step) while the generations run, when the host's cores are otherwise idle. On
+    a CPU the generations use the cores it would take (measured: no gain), so None."""
+    if not _host_idle_while_running():
+        return None
+    return precompile(_cached_retrial(cfg, cfg.retrials, float(cfg.retrial_angle), mx),
+                      *_retrial_args(cfg, np.zeros(cfg.genome_size, np.float32)))
+
+
 def _cached_retrial(cfg: Config, n: int, angle: float, mx=None):
     return _retrial_for(_program_config(cfg), n, angle, mx)
 
@@ -403,13 +438,18 @@ def retrial_key(seed: int):
     return jax.random.PRNGKey(seed + 7919)
 
 
+def _retrial_args(cfg: Config, genome, key=None) -> tuple:
+    """(genome, physics, key): the arguments of `retrial`'s program, as `precompile` needs them."""
+    key = retrial_key(cfg.seed) if key is None else key
+    return jnp.asarray(genome, jnp.float32), body.physics_from_config(cfg), key
+
+
 def retrial(cfg: Config, genome, n: int | None = None, angle: float | None = None, key=None,
             mx=None) -> dict:
     """Fragility of one genome: its distance over `n` re-trials whose initial joint angles and
     velocities are perturbed by N(0, angle). Returns distances and their summary."""
     n = cfg.retrials if n is None else n
     angle = cfg.retrial_angle if angle is None else angle
-    key = retrial_key(cfg.seed) if key is None else key
     run = _cached_retrial(cfg, n, float(angle), mx)
-    out = jax.device_get(run(jnp.asarray(genome, jnp.float32), body.physics_from_config(cfg), key))
+    out = jax.device_get(run(*_retrial_args(cfg, genome, key)))
     return summarize_distances(np.asarray(out.distance), np.asarray(out.unstable), angle)

@@ -1,9 +1,12 @@
 
+import logging
+
 import jax
+import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from mjx_quad import Config, Result, ResultError, evaluate, evolve
+from mjx_quad import Config, Result, ResultError, evaluate, evolve, xla
 import mjx_quad.evolution as evolve_mod
 
 from conftest import TINY, TINY_TRIALS
@@ -22,11 +25,28 @@ def test_history_shapes_and_invariants(tiny_result):
     assert len(tiny_result.fragility["distances"]) == TINY.retrials
 
 
-def test_same_seed_same_history(tiny_result):
+def test_same_seed_same_history(tiny_result, monkeypatch):
+    """Also with the re-trials' program compiled in the background (a GPU's way)."""
+    monkeypatch.setattr(evolve_mod, "_host_idle_while_running", lambda: True)
     again = evolve(TINY, progress=None)
     for k, v in tiny_result.history.items():
         np.testing.assert_array_equal(again.history[k], v, err_msg=k)
     np.testing.assert_array_equal(again.best_genome, tiny_result.best_genome)
+    assert again.fragility == tiny_result.fragility
+
+
+def test_precompile_serves_the_later_call(caplog):
+    """A program compiled by `precompile` is not compiled again by the call after `join`."""
+    f = xla.jit(lambda x: jnp.cumsum(jnp.sin(x)) * 3)
+    x = jnp.arange(5.0)
+    evolve_mod.precompile(f, x).join()
+    with jax.log_compiles(True), caplog.at_level(logging.DEBUG):
+        y = f(x)
+    assert not [r for r in caplog.records if "Finished XLA compilation" in r.getMessage()]
+    with jax.log_compiles(True), caplog.at_level(logging.DEBUG):   # the log does show a compile
+        f(jnp.arange(6.0))
+    assert [r for r in caplog.records if "Finished XLA compilation" in r.getMessage()]
+    np.testing.assert_allclose(y, np.cumsum(np.sin(np.arange(5.0))) * 3, rtol=1e-6)
 
 
 def test_evaluate_reproduces_recorded_fitness(tiny_result):
