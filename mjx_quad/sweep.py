@@ -195,6 +195,11 @@ def evolve_runs(configs: Sequence[Config], progress: Callable[[str], None] | Non
     say = progress or (lambda line: None)
     results: list[Result] = []
     t_start = time.perf_counter()
+    warm = None
+    if evolution._host_idle_while_running():   # as in `evolve`: compile the re-trials meanwhile
+        first = (configs[:group] + [configs[-1]] * group)[:group]
+        warm = evolution.precompile(_retrial_program(base), *_retrial_inputs(
+            first, np.zeros((group, base.genome_size), np.float32)))
     with contextlib.ExitStack() as stack:
         if stop is None:
             stop = stack.enter_context(ckpt.StopOnSignal(enabled=root is not None))
@@ -240,6 +245,8 @@ def evolve_runs(configs: Sequence[Config], progress: Callable[[str], None] | Non
                         raise ckpt.Interrupted(gen, root, stop.signal_name)
             history = _group_history(metrics_list)
             host = jax.device_get(states)
+            if warm is not None:
+                warm.join()
             frag = retrial_runs(base, padded, np.asarray(host.best_genome))
             timing = {"wall_s": time.perf_counter() - t_start, "backend": jax.default_backend(),
                       "runs_in_program": group, "devices": nd,
@@ -323,15 +330,19 @@ def _retrial_program(base: Config) -> Callable:
     return xla.jit(jax.vmap(one, axis_name=rollout.RUNS_AXIS))
 
 
+def _retrial_inputs(configs: Sequence[Config], best, keys=None) -> tuple:
+    """(best genomes, stacked physics, keys): `_retrial_program`'s arguments."""
+    if keys is None:
+        keys = jnp.stack([evolution.retrial_key(c.seed) for c in configs])
+    return jnp.asarray(best, jnp.float32), stacked_params(configs).physics, keys
+
+
 def retrial_runs(base: Config, configs: Sequence[Config], best: np.ndarray,
                  keys: jax.Array | None = None) -> list[dict]:
     """Fragility of every run's best genome in one batch: `retrials` perturbed re-trials each,
     under that run's own physics, with the same keys `evolution.retrial` uses (or `keys`, one
     per run)."""
-    if keys is None:
-        keys = jnp.stack([evolution.retrial_key(c.seed) for c in configs])
-    out = jax.device_get(_retrial_program(base)(jnp.asarray(best),
-                                                stacked_params(configs).physics, keys))
+    out = jax.device_get(_retrial_program(base)(*_retrial_inputs(configs, best, keys)))
     return [evolution.summarize_distances(np.asarray(out.distance[i]), np.asarray(out.unstable[i]),
                                           base.retrial_angle) for i in range(len(configs))]
 

@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from mjx_quad import ConfigError, cli, evolve
+from mjx_quad import ConfigError, cli, evolution, evolve
 from mjx_quad.sweep import evolve_runs, run_configs, sweep
 from mjx_quad.sweep_result import SweepResult, mean_ci95, plateau_generation
 from mjx_quad.sweep_spec import load_spec
@@ -54,6 +54,15 @@ def test_runs_differ_by_seed_and_parameter(four_runs):
         (0.2, 3), (0.2, 4), (0.5, 3), (0.5, 4)]
     bests = [r.history["best"].tobytes() for r in four_runs]
     assert len(set(bests)) == 4
+
+
+def test_retrials_compiled_meanwhile_give_the_same_results(four_runs, monkeypatch):
+    """With the re-trials' program compiled in the background (a GPU's way): the same Results."""
+    monkeypatch.setattr(evolution, "_host_idle_while_running", lambda: True)
+    again = evolve_runs(run_configs(TINY, SEEDS, GRID), progress=None)
+    assert [r.fragility for r in again] == [r.fragility for r in four_runs]
+    for a, b in zip(again, four_runs):
+        np.testing.assert_array_equal(a.history["best"], b.history["best"])
 
 
 SHARDED = """
