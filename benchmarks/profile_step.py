@@ -7,10 +7,12 @@ by the kernels themselves (a lever: cheaper ones).
 
 Variants, in one process (XLA flags such as command buffers need a process each):
   default   the rollout as the config runs it
-  loop      MJX-JAX's solver trips in a loop (`unroll_solver=False`, the default on a CPU)
+  loop      MJX-JAX's solver trips in a loop (`unroll_solver=False`, the default on a CPU), with
+            MJX's zoom line search (as straight and cg)
   straight  the solver's and line search's trips with no loop (`unroll_solver=True`, the GPU's)
   cg        the conjugate-gradient solver instead of Newton (no Cholesky factorisation)
-  exact     straight, with the exact line search (`line_search="exact"`) instead of MJX's zoom
+  exact     straight, with the exact line search (`line_search="exact"`, the GPU's default since
+            session 9) instead of MJX's zoom
 Any of them with "+cc" (e.g. `exact+cc`): compiled with XLA's CUDA-graph scheduling mode
 CONCURRENT, so independent kernels of the step's graphs may run at once (XLA's default, LHS, runs
 them one after another); the same program otherwise.
@@ -138,7 +140,8 @@ def variant(cfg, name, batch, steps, top):
 def _variant(cfg, name, label, batch, steps, top):
     unroll = {"loop": False, "straight": True, "exact": True}.get(name, cfg.unroll_solver)
     c = dataclasses.replace(cfg, trial_seconds=steps * TIMESTEP, unroll_solver=unroll,
-                            line_search="exact" if name == "exact" else cfg.line_search)
+                            line_search={"loop": "zoom", "straight": "zoom", "cg": "zoom",
+                                         "exact": "exact"}.get(name, cfg.line_search))
     mx = rollout.make_mjx_model(c)
     if name == "cg":
         mx = mx.replace(opt=mx.opt.replace(solver=mjx.SolverType.CG))

@@ -70,9 +70,10 @@ class Config:
     unroll_solver: bool | None = None    # MJX-JAX's solver and line-search trips traced with no
                                          # loop (same physics; None: on a GPU, where it is 1.14-
                                          # 1.29x faster, not on a CPU, where it is slower)
-    line_search: str = "zoom"            # the solver's line search: "zoom" (MJX's, iterative, to
+    line_search: str | None = None       # the solver's line search: "zoom" (MJX's, iterative, to
                                          # ls_iterations) or "exact" (mjx_quad.line_search: the
-                                         # same minimum in one pass; MJX-JAX only)
+                                         # same minimum in one pass; MJX-JAX only); None: exact
+                                         # on a GPU (1.35x there), zoom on a CPU (no faster)
     impl: str = "jax"                    # MJX physics: "jax" (MJX-JAX) or "warp" (MJX-Warp,
                                          # needs the `warp-lang` package; NVIDIA GPUs or CPU)
     # loop
@@ -245,8 +246,8 @@ def _validate(c: Config) -> None:
         _fail("task", c.task, f"one of {TASKS}")
     if c.impl not in IMPLS:
         _fail("impl", c.impl, f"one of {IMPLS}")
-    if c.line_search not in LINE_SEARCHES:
-        _fail("line_search", c.line_search, f"one of {LINE_SEARCHES}")
+    if c.line_search is not None and c.line_search not in LINE_SEARCHES:
+        _fail("line_search", c.line_search, f"one of {LINE_SEARCHES}, or None (exact on a GPU)")
     if c.line_search == "exact" and c.impl != "jax":
         _fail("line_search", c.line_search, "'zoom' with impl='warp' (the exact one is MJX-JAX's)")
     if c.unroll_solver is not None and not isinstance(c.unroll_solver, bool):

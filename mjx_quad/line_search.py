@@ -11,7 +11,8 @@ kinks, where the active set is fixed and the minimum is one division.
 MJX's own line search (`zoom`, MuJoCo's) brackets and bisects towards the same minimum, up to
 `ls_iterations` trips of three evaluations each stopped at `ls_tolerance`; on a GPU each trip is a
 few kernels, and a step runs 4 solver iterations of up to 6 trips. This replaces them with a
-handful of kernels (the GPU gain is predicted, not yet measured: benchmarks/RESULTS.md). It is
+handful of kernels: 241 instead of 361 a step, 1.35x at batch 30 on an H100, so it is the GPU's
+default (`Config.line_search=None`; benchmarks/RESULTS.md, session 9). It is
 the converged line search, so what it changes is only how far from the minimum a step stops:
 pyramidal friction cones without friction loss only (this robot's model); anything else is
 refused by `supports`.

@@ -13,8 +13,9 @@ trips, and each trip's fixed line-search scan, are traced one after another, so 
 loop at all. Same arithmetic; on a GPU fewer kernels and loop-carried copies (1.29x at batch 30),
 on a CPU slower.
 
-`step(..., line_search="exact")` (`Config.line_search`) swaps MJX's iterative line search for
-`line_search.linesearch`, which finds the same minimum in one pass.
+`step(..., line_search="exact")` (`Config.line_search`, on by default on a GPU) swaps MJX's
+iterative line search for `line_search.linesearch`, which finds the same minimum in one pass
+(1.35x at batch 30 on a GPU, and compiles 2.9x faster; on a CPU no faster).
 
 MJX's solver is reached through `mujoco.mjx._src.solver`, a private module: its `jax` name is
 replaced by a forwarder that changes only `lax.while_loop` (and, straight, `lax.scan`'s unrolling),
@@ -133,15 +134,26 @@ def exact_line_search(on: bool = True):
         _state.exact = before
 
 
-def step(m, d, straight: bool | None = False, line_search: str = "zoom"):
+def line_search_for(m, line_search: str | None) -> str:
+    """The line search `step` runs on model `m` for `line_search`: as given, or for None "exact"
+    on a GPU where `m` allows it (MJX-JAX, pyramidal cones, no friction loss), else "zoom"."""
+    if line_search is not None:
+        return line_search
+    usable = INSTALLED and m.impl == mjx.Impl.JAX and exact_ls.supports(m) is None
+    return "exact" if usable and jax.default_backend() == "gpu" else "zoom"
+
+
+def step(m, d, straight: bool | None = False, line_search: str | None = "zoom"):
     """`mjx.step`, with MJX-JAX's solver loop as a fixed-trip scan (MJX-Warp: unchanged);
     `straight`: see `fixed_trips`; None: straight when JAX's default backend is a GPU (there 1.29x
     faster at batch 30 and 1.14x at 16,384, H200; on a CPU slower). `line_search`: "zoom" (MJX's)
-    or "exact" (`line_search.linesearch`; MJX-JAX only)."""
-    if line_search not in LINE_SEARCHES:
-        raise ValueError(f"line_search must be one of {LINE_SEARCHES}, got {line_search!r}")
+    or "exact" (`line_search.linesearch`; MJX-JAX only); None: exact on a GPU where the model
+    allows it (there 1.35x at batch 30, H100; on a CPU no faster), else zoom."""
+    if line_search is not None and line_search not in LINE_SEARCHES:
+        raise ValueError(f"line_search must be one of {LINE_SEARCHES} or None, got {line_search!r}")
     if straight is None:
         straight = jax.default_backend() == "gpu"
+    line_search = line_search_for(m, line_search)
     exact = line_search == "exact"
     if exact:
         why = ("it needs MJX-JAX (impl='jax')" if m.impl != mjx.Impl.JAX else

@@ -81,6 +81,27 @@ def test_exact_line_search_is_mjx_line_search_converged(vigorous):
     assert rel(solve(mx, "exact"), solve(mx, "zoom")) < 1e-4
 
 
+def test_default_line_search_is_exact_on_a_gpu_and_zoom_on_a_cpu(monkeypatch):
+    """`line_search=None` (the Config default): MJX's zoom search on a CPU, the exact one on a
+    GPU (there 1.35x faster), zoom where the exact one does not apply."""
+    from mujoco import mjx
+    assert Config().line_search is None
+    mx = rollout.make_mjx_model(TINY)
+    elliptic = mx.replace(opt=mx.opt.replace(cone=mjx.ConeType.ELLIPTIC))
+    assert solver_loop.line_search_for(mx, None) == "zoom"          # this CPU
+    assert solver_loop.line_search_for(mx, "exact") == "exact"
+    d = mjx.make_data(mx)
+    states = jax.vmap(lambda v: d.replace(qvel=v, qpos=d.qpos.at[2].set(0.12)))(
+        jnp.asarray(np.random.default_rng(2).normal(0, 3, (4, mx.nv)), jnp.float32))
+    solve = lambda ls: np.asarray(jax.jit(jax.vmap(
+        lambda s: solver_loop.step(mx, s, False, ls).qacc))(states))
+    np.testing.assert_array_equal(solve(None), solve("zoom"))
+    monkeypatch.setattr(jax, "default_backend", lambda: "gpu")
+    assert solver_loop.line_search_for(mx, None) == "exact"
+    assert solver_loop.line_search_for(elliptic, None) == "zoom"
+    assert solver_loop.line_search_for(mx, "zoom") == "zoom"
+
+
 def test_exact_line_search_refuses_what_it_does_not_handle():
     from mujoco import mjx
     with pytest.raises(ConfigError, match="line_search"):
