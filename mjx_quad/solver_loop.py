@@ -134,13 +134,21 @@ def exact_line_search(on: bool = True):
         _state.exact = before
 
 
+def _why_not_exact(m) -> str | None:
+    """None if the exact line search can run on model `m`, else why not."""
+    if m.impl != mjx.Impl.JAX:
+        return "it needs MJX-JAX (impl='jax')"
+    if not INSTALLED:
+        return "this MJX's solver could not be patched"
+    return exact_ls.supports(m)
+
+
 def line_search_for(m, line_search: str | None) -> str:
     """The line search `step` runs on model `m` for `line_search`: as given, or for None "exact"
     on a GPU where `m` allows it (MJX-JAX, pyramidal cones, no friction loss), else "zoom"."""
     if line_search is not None:
         return line_search
-    usable = INSTALLED and m.impl == mjx.Impl.JAX and exact_ls.supports(m) is None
-    return "exact" if usable and jax.default_backend() == "gpu" else "zoom"
+    return "exact" if jax.default_backend() == "gpu" and _why_not_exact(m) is None else "zoom"
 
 
 def step(m, d, straight: bool | None = False, line_search: str | None = "zoom"):
@@ -155,11 +163,9 @@ def step(m, d, straight: bool | None = False, line_search: str | None = "zoom"):
         straight = jax.default_backend() == "gpu"
     line_search = line_search_for(m, line_search)
     exact = line_search == "exact"
-    if exact:
-        why = ("it needs MJX-JAX (impl='jax')" if m.impl != mjx.Impl.JAX else
-               "this MJX's solver could not be patched" if not INSTALLED else exact_ls.supports(m))
-        if why:
-            raise ValueError(f"line_search='exact' cannot be used here: {why}")
+    why = _why_not_exact(m) if exact else None
+    if why:
+        raise ValueError(f"line_search='exact' cannot be used here: {why}")
     if not (INSTALLED and m.impl == mjx.Impl.JAX):
         return mjx.step(m, d)   # MJX-Warp, or an MJX whose solver could not be patched
     iterations = m.opt.iterations

@@ -197,9 +197,8 @@ def evolve_runs(configs: Sequence[Config], progress: Callable[[str], None] | Non
     t_start = time.perf_counter()
     warm = None
     if evolution._host_idle_while_running():   # as in `evolve`: compile the re-trials meanwhile
-        first = (configs[:group] + [configs[-1]] * group)[:group]
         warm = evolution.precompile(_retrial_program(base), *_retrial_inputs(
-            first, np.zeros((group, base.genome_size), np.float32)))
+            _padded(configs[:group], group), np.zeros((group, base.genome_size), np.float32)))
     with contextlib.ExitStack() as stack:
         if stop is None:
             stop = stack.enter_context(ckpt.StopOnSignal(enabled=root is not None))
@@ -213,7 +212,7 @@ def evolve_runs(configs: Sequence[Config], progress: Callable[[str], None] | Non
                 say(f"{where}: finished before, loaded from {gdir / 'results'}")
                 results += done
                 continue
-            padded = chunk_cfgs + [chunk_cfgs[-1]] * (group - k)
+            padded = _padded(chunk_cfgs, group)
             states, params = prepare(padded)
             metrics_list, start = [], 0
             with contextlib.ExitStack() as gstack:
@@ -262,6 +261,11 @@ def evolve_runs(configs: Sequence[Config], progress: Callable[[str], None] | Non
             if stop.requested and g0 + group < len(configs):
                 raise ckpt.Interrupted(base.generations, root, stop.signal_name)
     return results
+
+
+def _padded(configs: list[Config], group: int) -> list[Config]:
+    """A group's runs, filled up to `group` with copies of the last (one program serves all)."""
+    return configs + [configs[-1]] * (group - len(configs))
 
 
 def _group_history(metrics_list: list[dict]) -> dict[str, np.ndarray]:
