@@ -13,6 +13,7 @@ Variants, in one process (XLA flags such as command buffers need a process each)
   cg        the conjugate-gradient solver instead of Newton (no Cholesky factorisation)
   exact     straight, with the exact line search (`line_search="exact"`, the GPU's default since
             session 9) instead of MJX's zoom
+  fused     exact, with the Newton solve as one kernel (`fused_newton=True`, `mjx_quad.newton`)
 Any of them with "+cc" (e.g. `exact+cc`): compiled with XLA's CUDA-graph scheduling mode
 CONCURRENT, so independent kernels of the step's graphs may run at once (XLA's default, LHS, runs
 them one after another); the same program otherwise.
@@ -47,7 +48,7 @@ from mujoco import mjx  # noqa: E402  (after mjx_quad, which hides MJX's Warp no
 
 import throughput  # noqa: E402  (benchmarks/throughput.py: the same rollout program)
 
-VARIANTS = ("default", "loop", "straight", "cg", "exact")
+VARIANTS = ("default", "loop", "straight", "cg", "exact", "fused")
 CONCURRENT = {"xla_gpu_command_buffer_scheduling_mode": "CONCURRENT"}
 
 # Stages of MJX's step: (module, function) wrapped in a named scope of the function's name, so
@@ -138,10 +139,14 @@ def variant(cfg, name, batch, steps, top):
 
 
 def _variant(cfg, name, label, batch, steps, top):
-    unroll = {"loop": False, "straight": True, "exact": True}.get(name, cfg.unroll_solver)
+    unroll = {"loop": False, "straight": True, "exact": True, "fused": True}.get(
+        name, cfg.unroll_solver)
     c = dataclasses.replace(cfg, trial_seconds=steps * TIMESTEP, unroll_solver=unroll,
                             line_search={"loop": "zoom", "straight": "zoom", "cg": "zoom",
-                                         "exact": "exact"}.get(name, cfg.line_search))
+                                         "exact": "exact", "fused": "exact"}.get(
+                                name, cfg.line_search),
+                            fused_newton={"default": cfg.fused_newton, "fused": True}.get(
+                                name, False))
     mx = rollout.make_mjx_model(c)
     if name == "cg":
         mx = mx.replace(opt=mx.opt.replace(solver=mjx.SolverType.CG))

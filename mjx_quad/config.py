@@ -74,6 +74,8 @@ class Config:
                                          # ls_iterations) or "exact" (mjx_quad.line_search: the
                                          # same minimum in one pass; MJX-JAX only); None: exact
                                          # on a GPU (1.35x there), zoom on a CPU (no faster)
+    fused_newton: bool | None = False    # the Newton solver's Hessian, factorisation and solve
+                                         # as one GPU kernel (mjx_quad.newton; MJX-JAX only)
     impl: str = "jax"                    # MJX physics: "jax" (MJX-JAX) or "warp" (MJX-Warp,
                                          # needs the `warp-lang` package; NVIDIA GPUs or CPU)
     # loop
@@ -158,7 +160,7 @@ class Config:
 
 # Fields added after checkpoints were first written, with the value a checkpoint lacking them
 # implies, so that older runs still resume.
-ADDED_FIELDS = {"impl": "jax", "unroll_solver": None, "line_search": "zoom"}
+ADDED_FIELDS = {"impl": "jax", "unroll_solver": None, "line_search": "zoom", "fused_newton": False}
 
 # Fields that do not change what a run computes: a resumed run may set them differently.
 RESUME_FREE = ("checkpoint_every", "keep_checkpoints")
@@ -250,6 +252,10 @@ def _validate(c: Config) -> None:
         _fail("line_search", c.line_search, f"one of {LINE_SEARCHES}, or None (exact on a GPU)")
     if c.line_search == "exact" and c.impl != "jax":
         _fail("line_search", c.line_search, "'zoom' with impl='warp' (the exact one is MJX-JAX's)")
+    if c.fused_newton is not None and not isinstance(c.fused_newton, bool):
+        _fail("fused_newton", c.fused_newton, "True, False or None (on a GPU where it applies)")
+    if c.fused_newton and c.impl != "jax":
+        _fail("fused_newton", c.fused_newton, "False with impl='warp' (it patches MJX-JAX's solver)")
     if c.unroll_solver is not None and not isinstance(c.unroll_solver, bool):
         _fail("unroll_solver", c.unroll_solver, "True, False or None (on a GPU only)")
     if c.symmetry not in SYMMETRIES:

@@ -267,7 +267,8 @@ def _mjx_trial(cfg, mx, phys, legs, record, d0, genome, pert_qpos, pert_qvel, fr
     def step(d, i):
         u, osc, x, out = _policy_record(cfg, genome, i, d.qpos, d.qvel, grav, phys.friction,
                                         phys.strength)
-        d2 = solver_loop.step(m, d.replace(ctrl=u), cfg.unroll_solver, cfg.line_search)
+        d2 = solver_loop.step(m, d.replace(ctrl=u), cfg.unroll_solver, cfg.line_search,
+                                 cfg.fused_newton)
         if not record:
             return d2, None
         # d2's kinematics are those of the state d

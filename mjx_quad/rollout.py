@@ -178,7 +178,8 @@ def _trial(cfg, mx, phys, d0, genome, pert_qpos, pert_qvel, friction_scale):
         d, height_sum = carry
         u = policy.control(cfg, ctrl, i * TIMESTEP, d.qpos, d.qvel, grav, phys.friction,
                            phys.strength)
-        d = solver_loop.step(m, d.replace(ctrl=u), cfg.unroll_solver, cfg.line_search)
+        d = solver_loop.step(m, d.replace(ctrl=u), cfg.unroll_solver, cfg.line_search,
+                                 cfg.fused_newton)
         height_sum = height_sum + jnp.where(i >= half, d.qpos[2], 0.0)
         return (d, height_sum), None
 

@@ -34,10 +34,12 @@ import jax.numpy as jnp
 from mujoco import mjx
 
 from mjx_quad import line_search as exact_ls
+from mjx_quad import newton
 from mjx_quad.config import LINE_SEARCHES
 
 _state = threading.local()
 _ZOOM = None   # MJX's own line search, once installed
+_GRADIENT = None   # MJX's own gradient update, once installed
 
 
 def _masked_scan(cond_fun, body_fun, init_val, trips: int, straight: bool):
@@ -87,8 +89,14 @@ def _linesearch(m, d, ctx):
     return _ZOOM(m, d, ctx)
 
 
+def _update_gradient(m, d, ctx):
+    if getattr(_state, "fused", False):
+        return newton.update_gradient(m, d, ctx)
+    return _GRADIENT(m, d, ctx)
+
+
 def _install() -> bool:
-    global _ZOOM
+    global _ZOOM, _GRADIENT
     try:
         from mujoco.mjx._src import solver
     except ImportError:
@@ -96,10 +104,11 @@ def _install() -> bool:
     if isinstance(getattr(solver, "jax", None), _Jax):
         return True
     if (getattr(solver, "jax", None) is not jax or not callable(getattr(solver, "solve", None))
-            or not callable(getattr(solver, "_linesearch", None))):
+            or not callable(getattr(solver, "_linesearch", None))
+            or not callable(getattr(solver, "_update_gradient", None))):
         return False
-    _ZOOM = solver._linesearch
-    solver._linesearch = _linesearch
+    _ZOOM, _GRADIENT = solver._linesearch, solver._update_gradient
+    solver._linesearch, solver._update_gradient = _linesearch, _update_gradient
     solver.jax = _Jax()
     return True
 
@@ -134,13 +143,40 @@ def exact_line_search(on: bool = True):
         _state.exact = before
 
 
-def _why_not_exact(m) -> str | None:
-    """None if the exact line search can run on model `m`, else why not."""
+@contextlib.contextmanager
+def fused_newton(on: bool = True):
+    """While tracing inside this context, MJX-JAX's Newton solver uses `newton.update_gradient`."""
+    before = getattr(_state, "fused", False)
+    _state.fused = bool(on)
+    try:
+        yield
+    finally:
+        _state.fused = before
+
+
+def _why_not(m, supports) -> str | None:
+    """None if a replacement whose own check is `supports` can run on model `m`, else why not."""
     if m.impl != mjx.Impl.JAX:
         return "it needs MJX-JAX (impl='jax')"
     if not INSTALLED:
         return "this MJX's solver could not be patched"
-    return exact_ls.supports(m)
+    return supports(m)
+
+
+def _why_not_fused(m) -> str | None:
+    return _why_not(m, newton.supports)
+
+
+def fused_newton_for(m, fused: bool | None) -> bool:
+    """Whether `step` fuses the Newton solve on model `m` for `fused`: as given, or for None on a
+    GPU where `m` allows it (MJX-JAX, Newton, pyramidal cones)."""
+    if fused is not None:
+        return fused
+    return jax.default_backend() == "gpu" and _why_not_fused(m) is None
+
+
+def _why_not_exact(m) -> str | None:
+    return _why_not(m, exact_ls.supports)
 
 
 def line_search_for(m, line_search: str | None) -> str:
@@ -151,12 +187,14 @@ def line_search_for(m, line_search: str | None) -> str:
     return "exact" if jax.default_backend() == "gpu" and _why_not_exact(m) is None else "zoom"
 
 
-def step(m, d, straight: bool | None = False, line_search: str | None = "zoom"):
+def step(m, d, straight: bool | None = False, line_search: str | None = "zoom",
+         fused: bool | None = False):
     """`mjx.step`, with MJX-JAX's solver loop as a fixed-trip scan (MJX-Warp: unchanged);
     `straight`: see `fixed_trips`; None: straight when JAX's default backend is a GPU (there 1.29x
     faster at batch 30 and 1.14x at 16,384, H200; on a CPU slower). `line_search`: "zoom" (MJX's)
     or "exact" (`line_search.linesearch`; MJX-JAX only); None: exact on a GPU where the model
-    allows it (there 1.35x at batch 30, H100; on a CPU no faster), else zoom."""
+    allows it (there 1.35x at batch 30, H100; on a CPU no faster), else zoom. `fused`: the Newton
+    solve as one kernel (`newton`); None: on a GPU where the model allows it."""
     if line_search is not None and line_search not in LINE_SEARCHES:
         raise ValueError(f"line_search must be one of {LINE_SEARCHES} or None, got {line_search!r}")
     if straight is None:
@@ -166,10 +204,14 @@ def step(m, d, straight: bool | None = False, line_search: str | None = "zoom"):
     why = _why_not_exact(m) if exact else None
     if why:
         raise ValueError(f"line_search='exact' cannot be used here: {why}")
+    fused = fused_newton_for(m, fused)
+    why = _why_not_fused(m) if fused else None
+    if why:
+        raise ValueError(f"fused_newton=True cannot be used here: {why}")
     if not (INSTALLED and m.impl == mjx.Impl.JAX):
         return mjx.step(m, d)   # MJX-Warp, or an MJX whose solver could not be patched
     iterations = m.opt.iterations
-    with exact_line_search(exact):
+    with exact_line_search(exact), fused_newton(fused):
         if isinstance(iterations, int) and iterations >= 2:
             with fixed_trips(iterations, straight):
                 return mjx.step(m, d)
