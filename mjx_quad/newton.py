@@ -68,6 +68,15 @@ def _kernel(n, m_ref, j_ref, w_ref, g_ref, x_ref):
     x_ref[...] = x
 
 
+def _call(kernel, out_shape, *args, warps: int = 4):
+    """`kernel` as one Triton program a robot on a GPU (Pallas' interpret mode elsewhere)."""
+    from jax.experimental import pallas as pl
+    from jax.experimental.pallas import triton as pltriton
+    gpu = jax.default_backend() == "gpu"
+    return pl.pallas_call(kernel, out_shape=out_shape, interpret=not gpu,
+                          compiler_params=pltriton.CompilerParams(num_warps=warps))(*args)
+
+
 def solve(mass, jac, weight, grad):
     """x with (mass + jac' diag(weight) jac) x = grad, for one robot (vmap it for a batch)."""
     n, r = mass.shape[0], jac.shape[0]
@@ -78,10 +87,7 @@ def solve(mass, jac, weight, grad):
     jp = jnp.pad(jac.astype(f32), ((0, rr - r), (0, nn - n)))
     wp = jnp.pad(weight.astype(f32), (0, rr - r))
     gp = jnp.pad(grad.astype(f32), (0, nn - n))
-    from jax.experimental import pallas as pl
-    x = pl.pallas_call(
-        functools.partial(_kernel, n), out_shape=jax.ShapeDtypeStruct((nn,), f32),
-        interpret=jax.default_backend() != "gpu")(mp, jp, wp, gp)
+    x = _call(functools.partial(_kernel, n), jax.ShapeDtypeStruct((nn,), f32), mp, jp, wp, gp)
     return x[:n].astype(grad.dtype)
 
 

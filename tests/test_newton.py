@@ -1,0 +1,75 @@
+"""The fused Newton solve (`Config.fused_newton`): the Hessian, its Cholesky factorisation and
+both substitutions in one kernel (here, on the CPU, in Pallas' interpret mode), against MJX's."""
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from mjx_quad import Config, ConfigError, newton, rollout, solver_loop
+
+from conftest import TINY
+
+
+def _mjx_solve(mass, jac, weight, grad):
+    h = mass + (jac.T * weight) @ jac
+    h = (h + h.T) * 0.5
+    return jax.scipy.linalg.cho_solve(jax.scipy.linalg.cho_factor(h), grad)
+
+
+@pytest.mark.parametrize("nv,rows", [(14, 76), (5, 3), (16, 16)])
+def test_solve_is_the_cholesky_solve(nv, rows):
+    """Random SPD problems, with inactive rows (weight 0), sizes off and on the padding."""
+    rng = np.random.default_rng(nv)
+    b = 6
+    a = rng.normal(size=(b, nv, nv))
+    mass = (a @ a.transpose(0, 2, 1) * 0.01 + 0.02 * np.eye(nv)).astype(np.float32)
+    jac = rng.normal(size=(b, rows, nv)).astype(np.float32)
+    weight = (rng.uniform(0, 10, (b, rows)) * (rng.random((b, rows)) > 0.5)).astype(np.float32)
+    grad = rng.normal(size=(b, nv)).astype(np.float32)
+    got = np.asarray(jax.jit(jax.vmap(newton.solve))(mass, jac, weight, grad))
+    mjx_f32 = np.asarray(jax.jit(jax.vmap(_mjx_solve))(mass, jac, weight, grad))
+    assert got.shape == (b, nv) and np.all(np.isfinite(got))
+    h = mass.astype(np.float64) + np.einsum("bri,br,brj->bij", jac, weight, jac)
+    exact = np.linalg.solve(h, grad.astype(np.float64)[..., None])[..., 0]
+    # as close to the float64 answer as MJX's own float32 solve is (to a small factor)
+    err = lambda x: np.abs(x - exact).max(-1) / np.abs(exact).max(-1)
+    assert np.all(err(got) <= 4 * err(mjx_f32) + 1e-6), (err(got), err(mjx_f32))
+
+
+def test_fused_step_is_mjx_step():
+    """One step from contact-rich states, and a repeat that is exact."""
+    from mujoco import mjx
+    mx = rollout.make_mjx_model(TINY)
+    d = mjx.make_data(mx)
+    rng = np.random.default_rng(1)
+    qvel = jnp.asarray(rng.normal(0, 3, (8, mx.nv)), jnp.float32)   # crashing into the floor
+    states = jax.vmap(lambda v: d.replace(qvel=v, qpos=d.qpos.at[2].set(0.12)))(qvel)
+    for ls in ("exact",):
+        run = lambda fused: np.asarray(jax.jit(jax.vmap(
+            lambda s: solver_loop.step(mx, s, False, ls, fused).qacc))(states))
+        plain, fused = run(False), run(True)
+        assert np.abs(plain).max() > 1.0
+        assert (np.abs(fused - plain).max(-1) / np.abs(plain).max(-1)).max() < 1e-4
+        np.testing.assert_array_equal(run(True), fused)
+
+
+def test_fused_newton_refuses_what_it_does_not_handle():
+    from mujoco import mjx
+    with pytest.raises(ConfigError, match="fused_newton"):
+        Config(fused_newton=True, impl="warp")
+    with pytest.raises(ConfigError, match="fused_newton"):
+        Config(fused_newton="yes")
+    mx = rollout.make_mjx_model(TINY)
+    d = mjx.make_data(mx)
+    elliptic = mx.replace(opt=mx.opt.replace(cone=mjx.ConeType.ELLIPTIC))
+    cg = mx.replace(opt=mx.opt.replace(solver=mjx.SolverType.CG))
+    for model, why in ((elliptic, "pyramidal"), (cg, "Newton")):
+        with pytest.raises(ValueError, match=why):
+            solver_loop.step(model, d, False, "zoom", True)
+        assert not solver_loop.fused_newton_for(model, None)
+    assert not solver_loop.fused_newton_for(mx, None)            # this CPU
+    assert solver_loop.fused_newton_for(mx, True)
+    assert dataclasses.replace(TINY, fused_newton=None).fused_newton is None
