@@ -13,7 +13,9 @@ Variants, in one process (XLA flags such as command buffers need a process each)
   cg        the conjugate-gradient solver instead of Newton (no Cholesky factorisation)
   exact     straight, with the exact line search (`line_search="exact"`, the GPU's default since
             session 9) instead of MJX's zoom
-  fused     exact, with the Newton solve as one kernel (`fused_newton=True`, `mjx_quad.newton`)
+  fused     exact, with each of the Newton solver's linear solves as one kernel
+            (`fused_newton="gradient"`, `mjx_quad.newton.update_gradient`)
+  solver    exact, with the whole Newton solver as one kernel a robot (`fused_newton=True`)
 Any of them with "+cc" (e.g. `exact+cc`): compiled with XLA's CUDA-graph scheduling mode
 CONCURRENT, so independent kernels of the step's graphs may run at once (XLA's default, LHS, runs
 them one after another); the same program otherwise.
@@ -48,7 +50,7 @@ from mujoco import mjx  # noqa: E402  (after mjx_quad, which hides MJX's Warp no
 
 import throughput  # noqa: E402  (benchmarks/throughput.py: the same rollout program)
 
-VARIANTS = ("default", "loop", "straight", "cg", "exact", "fused")
+VARIANTS = ("default", "loop", "straight", "cg", "exact", "fused", "solver")
 CONCURRENT = {"xla_gpu_command_buffer_scheduling_mode": "CONCURRENT"}
 
 # Stages of MJX's step: (module, function) wrapped in a named scope of the function's name, so
@@ -139,14 +141,14 @@ def variant(cfg, name, batch, steps, top):
 
 
 def _variant(cfg, name, label, batch, steps, top):
-    unroll = {"loop": False, "straight": True, "exact": True, "fused": True}.get(
-        name, cfg.unroll_solver)
+    unroll = {"loop": False, "straight": True, "exact": True, "fused": True,
+              "solver": True}.get(name, cfg.unroll_solver)
     c = dataclasses.replace(cfg, trial_seconds=steps * TIMESTEP, unroll_solver=unroll,
                             line_search={"loop": "zoom", "straight": "zoom", "cg": "zoom",
-                                         "exact": "exact", "fused": "exact"}.get(
-                                name, cfg.line_search),
-                            fused_newton={"default": cfg.fused_newton, "fused": True}.get(
-                                name, False))
+                                         "exact": "exact", "fused": "exact",
+                                         "solver": "exact"}.get(name, cfg.line_search),
+                            fused_newton={"default": cfg.fused_newton, "fused": "gradient",
+                                          "solver": True}.get(name, False))
     mx = rollout.make_mjx_model(c)
     if name == "cg":
         mx = mx.replace(opt=mx.opt.replace(solver=mjx.SolverType.CG))

@@ -74,8 +74,9 @@ class Config:
                                          # ls_iterations) or "exact" (mjx_quad.line_search: the
                                          # same minimum in one pass; MJX-JAX only); None: exact
                                          # on a GPU (1.35x there), zoom on a CPU (no faster)
-    fused_newton: bool | None = False    # the Newton solver's Hessian, factorisation and solve
-                                         # as one GPU kernel (mjx_quad.newton; MJX-JAX only)
+    fused_newton: bool | str | None = False  # the Newton solver as one GPU kernel a robot
+                                         # (mjx_quad.newton; MJX-JAX only; with the zoom search,
+                                         # or "gradient", only its linear solves)
     impl: str = "jax"                    # MJX physics: "jax" (MJX-JAX) or "warp" (MJX-Warp,
                                          # needs the `warp-lang` package; NVIDIA GPUs or CPU)
     # loop
@@ -252,8 +253,10 @@ def _validate(c: Config) -> None:
         _fail("line_search", c.line_search, f"one of {LINE_SEARCHES}, or None (exact on a GPU)")
     if c.line_search == "exact" and c.impl != "jax":
         _fail("line_search", c.line_search, "'zoom' with impl='warp' (the exact one is MJX-JAX's)")
-    if c.fused_newton is not None and not isinstance(c.fused_newton, bool):
-        _fail("fused_newton", c.fused_newton, "True, False or None (on a GPU where it applies)")
+    if not (c.fused_newton is None or isinstance(c.fused_newton, bool)
+            or c.fused_newton == "gradient"):
+        _fail("fused_newton", c.fused_newton,
+              "True, False, None (on a GPU where it applies) or 'gradient'")
     if c.fused_newton and c.impl != "jax":
         _fail("fused_newton", c.fused_newton, "False with impl='warp' (it patches MJX-JAX's solver)")
     if c.unroll_solver is not None and not isinstance(c.unroll_solver, bool):

@@ -20,9 +20,11 @@ import functools
 
 import jax
 import jax.numpy as jnp
+import mujoco
 from mujoco import mjx
 
 _MIN_BLOCK = 16   # Triton's dot wants each dimension at least 16
+_MINVAL = mujoco.mjMINVAL
 
 
 def _pow2(n: int) -> int:
@@ -40,32 +42,49 @@ def supports(m) -> str | None:
     return None
 
 
-def _kernel(n, m_ref, j_ref, w_ref, g_ref, x_ref):
-    rows = m_ref.shape[0]
-    jw = j_ref[...] * w_ref[...][:, None]
-    a = m_ref[...] + jax.lax.dot_general(jw, j_ref[...], (((0,), (0,)), ((), ())),
-                                         precision=jax.lax.Precision.HIGHEST)
+def _iota(rows: int):
+    return jax.lax.broadcasted_iota(jnp.int32, (rows,), 0)
+
+
+def _pick(v, k):
+    """v[k] of a register vector (Triton has no dynamic indexing of a value)."""
+    return jnp.sum(jnp.where(_iota(v.shape[0]) == k, v, 0.0))
+
+
+def _hessian(mass, jac, weight):
+    jw = jac * weight[:, None]
+    return mass + jax.lax.dot_general(jw, jac, (((0,), (0,)), ((), ())),
+                                      precision=jax.lax.Precision.HIGHEST)
+
+
+def _cho_solve(a, g, n: int):
+    """x with a x = g for an SPD register matrix `a` whose first `n` rows are the dofs:
+    a right-looking Cholesky a = L L' over its lower triangle, then L z = g and L' x = z."""
+    rows = a.shape[0]
     col = jax.lax.broadcasted_iota(jnp.int32, (rows, rows), 1)
-    idx = jax.lax.broadcasted_iota(jnp.int32, (rows,), 0)
-    pick = lambda v, k: jnp.sum(jnp.where(idx == k, v, 0.0))
-    lcols, diag = [], []                   # H = L L': L's columns and diagonal
+    idx = _iota(rows)
+    lcols, diag = [], []
     for k in range(n):
         ck = jnp.sum(jnp.where(col == k, a, 0.0), axis=1)
-        dk = jnp.sqrt(pick(ck, k))
+        dk = jnp.sqrt(_pick(ck, k))
         lk = jnp.where(idx >= k, ck / dk, 0.0)
         a = a - lk[:, None] * lk[None, :]
         lcols.append(lk)
         diag.append(dk)
-    y, z = g_ref[...], jnp.zeros((rows,), jnp.float32)
-    for k in range(n):                     # L z = grad
-        zk = pick(y, k) / diag[k]
+    y, z = g, jnp.zeros((rows,), jnp.float32)
+    for k in range(n):
+        zk = _pick(y, k) / diag[k]
         z = jnp.where(idx == k, zk, z)
         y = y - lcols[k] * zk
     x = jnp.zeros((rows,), jnp.float32)
-    for k in reversed(range(n)):           # L' x = z
-        xk = (pick(z, k) - jnp.sum(lcols[k] * x)) / diag[k]
+    for k in reversed(range(n)):
+        xk = (_pick(z, k) - jnp.sum(lcols[k] * x)) / diag[k]
         x = jnp.where(idx == k, xk, x)
-    x_ref[...] = x
+    return x
+
+
+def _kernel(n, m_ref, j_ref, w_ref, g_ref, x_ref):
+    x_ref[...] = _cho_solve(_hessian(m_ref[...], j_ref[...], w_ref[...]), g_ref[...], n)
 
 
 def _call(kernel, out_shape, *args, warps: int = 4):
@@ -98,3 +117,95 @@ def update_gradient(m, d, ctx):
     grad = ctx.Ma - d.qfrc_smooth - ctx.qfrc_constraint
     mgrad = solve(support.full_m(m, d), impl.efc_J, impl.efc_D * ctx.active, grad)
     return ctx.replace(grad=grad, Mgrad=mgrad)
+
+
+def _solver_kernel(n, always_rows, iterations, warm, m_ref, j_ref, d_ref, aref_ref, fs_ref,
+                   as_ref, aw_ref, p_ref, qacc_ref, force_ref, qfrc_ref):
+    """MJX-JAX's `solver.solve` (Newton, pyramidal cones, no friction loss, the exact line
+    search) for one robot, every trip in registers."""
+    from mjx_quad.line_search import minimise
+    mass, jac, efc_d, aref = m_ref[...], j_ref[...], d_ref[...], aref_ref[...]
+    qfrc_smooth, qacc_smooth = fs_ref[...], as_ref[...]
+    rows, dofs = jac.shape
+    tol = _pick(p_ref[...], 0)
+    always = _iota(rows) < always_rows
+    r2 = jax.lax.broadcasted_iota(jnp.int32, (dofs, dofs), 0)
+    c2 = jax.lax.broadcasted_iota(jnp.int32, (dofs, dofs), 1)
+    trace = jnp.maximum(_MINVAL, jnp.sum(jnp.where((r2 == c2) & (r2 < n), mass, 0.0)))
+    mul_m = lambda v: jnp.sum(mass * v[None, :], axis=1)
+    mul_j = lambda v: jnp.sum(jac * v[None, :], axis=1)
+
+    def constraint(qacc, ma, jaref):
+        active = (jaref < 0) | always
+        force = jnp.where(active, -efc_d * jaref, 0.0)
+        cost = 0.5 * jnp.sum(jnp.where(active, efc_d * jaref * jaref, 0.0))
+        gauss = 0.5 * jnp.sum((ma - qfrc_smooth) * (qacc - qacc_smooth))
+        qfrc = jnp.sum(jac * force[:, None], axis=0)
+        return active, force, qfrc, cost + gauss
+
+    def gradient(ma, qfrc, active):
+        grad = ma - qfrc_smooth - qfrc
+        h = _hessian(mass, jac, jnp.where(active, efc_d, 0.0))
+        return grad, _cho_solve(h, grad, n)
+
+    qacc = qacc_smooth
+    if warm:
+        qacc_warm = aw_ref[...]
+        cost_of = lambda q: constraint(q, mul_m(q), mul_j(q) - aref)[3]
+        qacc = jnp.where(cost_of(qacc_warm) < cost_of(qacc_smooth), qacc_warm, qacc_smooth)
+    ma, jaref = mul_m(qacc), mul_j(qacc) - aref
+    active, force, qfrc, cost = constraint(qacc, ma, jaref)
+    prev_cost = jnp.float32(jnp.inf)
+    grad, mgrad = gradient(ma, qfrc, active)
+    search = -mgrad
+    for trip in range(iterations):
+        # MJX's loop condition; once false it stays false, so the trip count needs no check
+        go = ~(((prev_cost - cost) / trace < tol)
+               | (jnp.sqrt(jnp.sum(grad * grad)) / trace < tol)) if iterations > 1 else True
+        mv, jv = mul_m(search), mul_j(search)
+        alpha = minimise(jaref, jv, efc_d, always,
+                         jnp.sum(search * ma) - jnp.sum(search * qfrc_smooth),
+                         0.5 * jnp.sum(search * mv))
+        q2, ma2, jaref2 = qacc + alpha * search, ma + alpha * mv, jaref + alpha * jv
+        active2, force2, qfrc2, cost2 = constraint(q2, ma2, jaref2)
+        grad2, mgrad2 = gradient(ma2, qfrc2, active2)
+        keep = lambda new, old: jnp.where(go, new, old)
+        prev_cost = keep(cost, prev_cost)
+        qacc, ma, jaref = keep(q2, qacc), keep(ma2, ma), keep(jaref2, jaref)
+        force, qfrc, cost = keep(force2, force), keep(qfrc2, qfrc), keep(cost2, cost)
+        grad, search = keep(grad2, grad), keep(-mgrad2, search)
+    qacc_ref[...] = qacc
+    force_ref[...] = force
+    qfrc_ref[...] = qfrc
+
+
+def solver_supports(m) -> str | None:
+    """None if the whole-solver kernel applies to the MJX-JAX model `m`, else why not."""
+    from mjx_quad import line_search
+    return supports(m) or line_search.supports(m)
+
+
+def solve_constraints(m, d):
+    """Drop-in for `mujoco.mjx._src.solver.solve` (Newton, pyramidal cones, no friction loss,
+    the exact line search): the whole solver as one kernel a robot."""
+    from mujoco.mjx._src.types import DisableBit
+    impl = d._impl
+    n, r = m.nv, impl.efc_J.shape[0]
+    nn, rr = _pow2(n), _pow2(r)
+    f32 = jnp.float32
+    vec = lambda v, size: jnp.pad(v.astype(f32), (0, size - v.shape[0]))
+    pad = (jnp.arange(nn) >= n).astype(f32)
+    mass = jnp.pad(impl.M.astype(f32), ((0, nn - n), (0, nn - n))) + jnp.diag(pad)
+    jac = jnp.pad(impl.efc_J.astype(f32), ((0, rr - r), (0, nn - n)))
+    params = vec(jnp.reshape(jnp.asarray(m.opt.tolerance, f32), (1,)), _MIN_BLOCK)
+    warm = not (int(m.opt.disableflags) & int(DisableBit.WARMSTART))
+    kernel = functools.partial(_solver_kernel, n, int(impl.ne + impl.nf), int(m.opt.iterations),
+                               warm)
+    shapes = (jax.ShapeDtypeStruct((nn,), f32), jax.ShapeDtypeStruct((rr,), f32),
+              jax.ShapeDtypeStruct((nn,), f32))
+    qacc, force, qfrc = _call(kernel, shapes, mass, jac, vec(impl.efc_D, rr),
+                              vec(impl.efc_aref, rr), vec(d.qfrc_smooth, nn),
+                              vec(d.qacc_smooth, nn), vec(d.qacc_warmstart, nn), params)
+    dt = d.qacc.dtype
+    return d.tree_replace({"qfrc_constraint": qfrc[:n].astype(dt), "qacc": qacc[:n].astype(dt),
+                           "_impl.efc_force": force[:r].astype(dt)})

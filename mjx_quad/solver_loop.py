@@ -40,6 +40,7 @@ from mjx_quad.config import LINE_SEARCHES
 _state = threading.local()
 _ZOOM = None   # MJX's own line search, once installed
 _GRADIENT = None   # MJX's own gradient update, once installed
+_SOLVE = None   # MJX's own solver, once installed
 
 
 def _masked_scan(cond_fun, body_fun, init_val, trips: int, straight: bool):
@@ -90,13 +91,19 @@ def _linesearch(m, d, ctx):
 
 
 def _update_gradient(m, d, ctx):
-    if getattr(_state, "fused", False):
+    if getattr(_state, "fused", None) == "gradient":
         return newton.update_gradient(m, d, ctx)
     return _GRADIENT(m, d, ctx)
 
 
+def _solve(m, d):
+    if getattr(_state, "fused", None) == "solver":
+        return newton.solve_constraints(m, d)
+    return _SOLVE(m, d)
+
+
 def _install() -> bool:
-    global _ZOOM, _GRADIENT
+    global _ZOOM, _GRADIENT, _SOLVE
     try:
         from mujoco.mjx._src import solver
     except ImportError:
@@ -107,8 +114,9 @@ def _install() -> bool:
             or not callable(getattr(solver, "_linesearch", None))
             or not callable(getattr(solver, "_update_gradient", None))):
         return False
-    _ZOOM, _GRADIENT = solver._linesearch, solver._update_gradient
-    solver._linesearch, solver._update_gradient = _linesearch, _update_gradient
+    _ZOOM, _GRADIENT, _SOLVE = solver._linesearch, solver._update_gradient, solver.solve
+    solver._linesearch, solver._update_gradient, solver.solve = (_linesearch, _update_gradient,
+                                                                 _solve)
     solver.jax = _Jax()
     return True
 
@@ -144,10 +152,12 @@ def exact_line_search(on: bool = True):
 
 
 @contextlib.contextmanager
-def fused_newton(on: bool = True):
-    """While tracing inside this context, MJX-JAX's Newton solver uses `newton.update_gradient`."""
-    before = getattr(_state, "fused", False)
-    _state.fused = bool(on)
+def fused_newton(mode: str | None = "solver"):
+    """While tracing inside this context, MJX-JAX's Newton solver runs as one kernel a robot
+    (`mode` "solver": `newton.solve_constraints`, which has the exact line search) or only its
+    gradient updates' solves do ("gradient": `newton.update_gradient`); None: MJX's own."""
+    before = getattr(_state, "fused", None)
+    _state.fused = mode
     try:
         yield
     finally:
@@ -167,7 +177,7 @@ def _why_not_fused(m) -> str | None:
     return _why_not(m, newton.supports)
 
 
-def fused_newton_for(m, fused: bool | None) -> bool:
+def fused_newton_for(m, fused: bool | str | None) -> bool | str:
     """Whether `step` fuses the Newton solve on model `m` for `fused`: as given, or for None on a
     GPU where `m` allows it (MJX-JAX, Newton, pyramidal cones)."""
     if fused is not None:
@@ -188,13 +198,14 @@ def line_search_for(m, line_search: str | None) -> str:
 
 
 def step(m, d, straight: bool | None = False, line_search: str | None = "zoom",
-         fused: bool | None = False):
+         fused: bool | str | None = False):
     """`mjx.step`, with MJX-JAX's solver loop as a fixed-trip scan (MJX-Warp: unchanged);
     `straight`: see `fixed_trips`; None: straight when JAX's default backend is a GPU (there 1.29x
     faster at batch 30 and 1.14x at 16,384, H200; on a CPU slower). `line_search`: "zoom" (MJX's)
     or "exact" (`line_search.linesearch`; MJX-JAX only); None: exact on a GPU where the model
     allows it (there 1.35x at batch 30, H100; on a CPU no faster), else zoom. `fused`: the Newton
-    solve as one kernel (`newton`); None: on a GPU where the model allows it."""
+    solver as one kernel a robot (`newton`; with the zoom search, or `fused="gradient"`, only its
+    linear solves); None: on a GPU where the model allows it."""
     if line_search is not None and line_search not in LINE_SEARCHES:
         raise ValueError(f"line_search must be one of {LINE_SEARCHES} or None, got {line_search!r}")
     if straight is None:
@@ -211,7 +222,8 @@ def step(m, d, straight: bool | None = False, line_search: str | None = "zoom",
     if not (INSTALLED and m.impl == mjx.Impl.JAX):
         return mjx.step(m, d)   # MJX-Warp, or an MJX whose solver could not be patched
     iterations = m.opt.iterations
-    with exact_line_search(exact), fused_newton(fused):
+    mode = None if not fused else "solver" if exact and fused is True else "gradient"
+    with exact_line_search(exact), fused_newton(mode):
         if isinstance(iterations, int) and iterations >= 2:
             with fixed_trips(iterations, straight):
                 return mjx.step(m, d)
