@@ -1,5 +1,6 @@
-"""The fused Newton solve (`Config.fused_newton`): the Hessian, its Cholesky factorisation and
-both substitutions in one kernel (here, on the CPU, in Pallas' interpret mode), against MJX's."""
+"""The fused Newton solver (`Config.fused_newton`): the whole solver, or each linear solve (the
+Hessian, its Cholesky factorisation and both substitutions), as one kernel a robot (here, on the
+CPU, in Pallas' interpret mode), against MJX's."""
 
 import dataclasses
 
@@ -39,21 +40,46 @@ def test_solve_is_the_cholesky_solve(nv, rows):
     assert np.all(err(got) <= 4 * err(mjx_f32) + 1e-6), (err(got), err(mjx_f32))
 
 
-def test_fused_step_is_mjx_step():
-    """One step from contact-rich states, and a repeat that is exact."""
+@pytest.fixture(scope="module")
+def crashing():
+    """Contact-rich states (the robot dropped into the floor) and MJX's own step from them."""
     from mujoco import mjx
     mx = rollout.make_mjx_model(TINY)
     d = mjx.make_data(mx)
-    rng = np.random.default_rng(1)
-    qvel = jnp.asarray(rng.normal(0, 3, (8, mx.nv)), jnp.float32)   # crashing into the floor
-    states = jax.vmap(lambda v: d.replace(qvel=v, qpos=d.qpos.at[2].set(0.12)))(qvel)
-    for ls in ("exact",):
-        run = lambda fused: np.asarray(jax.jit(jax.vmap(
-            lambda s: solver_loop.step(mx, s, False, ls, fused).qacc))(states))
-        plain, fused = run(False), run(True)
-        assert np.abs(plain).max() > 1.0
-        assert (np.abs(fused - plain).max(-1) / np.abs(plain).max(-1)).max() < 1e-4
-        np.testing.assert_array_equal(run(True), fused)
+    qvel = jnp.asarray(np.random.default_rng(1).normal(0, 3, (8, mx.nv)), jnp.float32)
+    states = jax.vmap(lambda v: d.replace(qvel=v, qpos=d.qpos.at[2].set(0.12),
+                                          qacc_warmstart=2 * v))(qvel)
+    return mx, states, _step(mx, states, False)
+
+
+def _step(mx, states, fused):
+    return np.asarray(jax.jit(jax.vmap(
+        lambda s: solver_loop.step(mx, s, False, "exact", fused).qacc))(states))
+
+
+@pytest.mark.parametrize("fused", [True, "gradient"])
+def test_fused_step_is_mjx_step(crashing, fused):
+    """One step (the whole solver, or only its linear solves, fused), and a repeat that is
+    exact."""
+    mx, states, plain = crashing
+    got = _step(mx, states, fused)
+    assert np.abs(plain).max() > 1.0
+    assert (np.abs(got - plain).max(-1) / np.abs(plain).max(-1)).max() < 1e-4
+    np.testing.assert_array_equal(_step(mx, states, fused), got)
+
+
+def test_fused_solver_lowers_to_one_triton_kernel(crashing, monkeypatch):
+    """Lowered for CUDA from this CPU: what the GPU compiles, checked where no GPU is."""
+    mx, states, _ = crashing
+    monkeypatch.setattr(jax, "default_backend", lambda: "gpu")
+    lower = lambda fused: jax.jit(jax.vmap(
+        lambda s: solver_loop.step(mx, s, True, "exact", fused).qacc)).trace(states).lower(
+            lowering_platforms=("cuda",)).as_text()
+    fused, plain = lower(True), lower(False)
+    assert fused.count("__gpu$xla.gpu.triton") == 1 and "xla.gpu.triton" not in plain
+    # the solver's factorisations are gone; the smooth dynamics' one is left to MJX
+    chol = lambda text: text.count("call @_cholesky(")
+    assert chol(fused) == 1 < chol(plain)
 
 
 def test_fused_newton_refuses_what_it_does_not_handle():
