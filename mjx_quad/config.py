@@ -74,9 +74,10 @@ class Config:
                                          # ls_iterations) or "exact" (mjx_quad.line_search: the
                                          # same minimum in one pass; MJX-JAX only); None: exact
                                          # on a GPU (1.35x there), zoom on a CPU (no faster)
-    fused_newton: bool | str | None = False  # the Newton solver as one GPU kernel a robot
+    fused_newton: bool | str | None = None  # the Newton solver as one GPU kernel a robot
                                          # (mjx_quad.newton; MJX-JAX only; with the zoom search,
-                                         # or "gradient", only its linear solves)
+                                         # or "gradient", only its linear solves); None: on a
+                                         # GPU at up to 256 robots a program (1.41x at 30)
     impl: str = "jax"                    # MJX physics: "jax" (MJX-JAX) or "warp" (MJX-Warp,
                                          # needs the `warp-lang` package; NVIDIA GPUs or CPU)
     # loop

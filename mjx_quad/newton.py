@@ -1,17 +1,25 @@
-"""The Newton solver's linear solve as one GPU kernel (`Config.fused_newton`).
+"""MJX-JAX's Newton constraint solver as one GPU kernel a robot (`Config.fused_newton`).
 
-Each of the solver's gradient updates (one at its start and one an iteration) builds the Hessian
-H = M + J' diag(D active) J, factorises it (Cholesky) and solves H x = grad. MJX-JAX writes this
-as a matrix product, a symmetrising fusion and a library Cholesky factorisation and two
-triangular solves: on a GPU a dozen small kernels per update, at batch 30 each as dear as its
-launch. Here the whole update is one Pallas kernel, one program per robot: this body's 14 dofs
-and 76 constraint rows fit in registers (padded to powers of two, 16 and 128), and the
-factorisation and both substitutions are unrolled over the dofs. Same arithmetic as MJX's in
-float32 (a right-looking Cholesky on the lower triangle, MJX's reads the upper), so the results
-agree to rounding, and a kernel's sums run in a fixed order, so it repeats exactly.
+At batch 30 a GPU step costs its kernel count times the ~2.3 us a tiny kernel takes. MJX's solver
+is about 100 of a step's 241 kernels: per gradient update (one at its start and one an
+iteration) a GEMM for H = M + J' diag(D active) J, a symmetrising fusion, a library Cholesky
+factorisation and two library triangular solves; per iteration the line search and the
+constraint update. Here, in Pallas kernels with one Triton program a robot, this body's 14 dofs
+and 76 constraint rows (padded to powers of two, 16 and 128) stay in registers:
 
-On a GPU it compiles through Triton; anywhere else `pallas_call` runs in interpret mode (the
-same kernel as plain JAX operations: for tests, slow).
+- `solve_constraints` replaces `solver.solve` (with the exact line search, `line_search`): the
+  warm start's choice, the 4 iterations, each applied only where MJX's loop would apply it, and
+  all solves in one kernel. 148 kernels a step, 1.41x at batch 30 on an H100; but 0.52x at
+  16,384, where one long program a robot leaves the card's SMs short of room, so `None` fuses
+  only small programs (`solver_loop.FUSED_MAX_ROBOTS`).
+- `update_gradient` replaces `solver._update_gradient` alone (for MJX's zoom search, or
+  `fused_newton="gradient"`): 199 kernels a step, 1.23x at batch 30.
+
+The same arithmetic as MJX's in float32 (the Cholesky is right-looking over the lower triangle,
+MJX's reads the upper), so a step agrees with MJX's to rounding (about 1e-5 of the largest
+acceleration), and a kernel's sums run in a fixed order with no atomics, so runs repeat. On a GPU
+the kernels compile through Triton; anywhere else `pallas_call` runs in interpret mode (the same
+kernel as plain JAX operations: for tests, slow).
 """
 
 from __future__ import annotations

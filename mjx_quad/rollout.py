@@ -12,6 +12,7 @@ A trial whose state becomes NaN/inf or leaves a plausible range (|x|, |y| > 50 m
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import importlib.util
 import os
@@ -134,11 +135,25 @@ def initial_data(cfg, mx, batch: int):
     if id(mx) not in _WARP_NATIVE:
         raise ValueError("an impl='warp' model must come from rollout.make_mjx_model")
     _, m, contacts, rows = _WARP_NATIVE[id(mx)]
+    return mjx.make_data(m, impl="warp", naconmax=robots(batch) * contacts, njmax=rows)
+
+
+def robots(batch: int) -> int:
+    """Robots stepped together in the program being traced: `batch`, times the runs of a
+    sweep's vmap over `RUNS_AXIS` around it."""
     try:
-        robots = batch * jax.lax.axis_size(RUNS_AXIS)
+        return batch * jax.lax.axis_size(RUNS_AXIS)
     except NameError:   # not inside a sweep's vmap over runs
-        robots = batch
-    return mjx.make_data(m, impl="warp", naconmax=robots * contacts, njmax=rows)
+        return batch
+
+
+def resolved(cfg, mx, batch: int):
+    """`cfg` with `fused_newton=None` decided for a program stepping `batch` robots (and its
+    sweep's runs): see `solver_loop.fused_newton_for`."""
+    if cfg.fused_newton is not None:
+        return cfg
+    fused = solver_loop.fused_newton_for(mx, None, robots(batch))
+    return dataclasses.replace(cfg, fused_newton=fused)
 
 
 def loop_inputs(m):
@@ -201,7 +216,9 @@ def _trial(cfg, mx, phys, d0, genome, pert_qpos, pert_qvel, friction_scale):
 
 def simulate(cfg, mx, phys, genomes: jax.Array, pert: Perturbation) -> Outcome:
     """Run one trial for each row of `genomes` (batch, genome_size) under `pert`."""
-    run = functools.partial(_trial, cfg, mx, phys, initial_data(cfg, mx, genomes.shape[0]))
+    batch = genomes.shape[0]
+    cfg = resolved(cfg, mx, batch)
+    run = functools.partial(_trial, cfg, mx, phys, initial_data(cfg, mx, batch))
     return jax.vmap(run)(genomes, pert.qpos, pert.qvel, pert.friction_scale)
 
 

@@ -17,11 +17,16 @@ on a CPU slower.
 iterative line search for `line_search.linesearch`, which finds the same minimum in one pass
 (1.35x at batch 30 on a GPU, and compiles 2.9x faster; on a CPU no faster).
 
+`step(..., fused=True)` (`Config.fused_newton`, on by default on a GPU for small programs) runs
+the whole solver as one kernel a robot (`newton`; 1.41x more at batch 30), or with the zoom
+search only its linear solves.
+
 MJX's solver is reached through `mujoco.mjx._src.solver`, a private module: its `jax` name is
 replaced by a forwarder that changes only `lax.while_loop` (and, straight, `lax.scan`'s unrolling),
-and only inside `fixed_trips`; its `_linesearch` by one that is MJX's own outside
-`exact_line_search`. If a future MJX moves these, `step` falls back to the plain `mjx.step` (same
-results, slower), or refuses `line_search="exact"`.
+and only inside `fixed_trips`; its `_linesearch`, `_update_gradient` and `solve` by ones that are
+MJX's own outside `exact_line_search` and `fused_newton`. If a future MJX moves these, `step`
+falls back to the plain `mjx.step` (same results, slower), or refuses `line_search="exact"` and
+`fused_newton=True`.
 """
 
 from __future__ import annotations
@@ -177,12 +182,20 @@ def _why_not_fused(m) -> str | None:
     return _why_not(m, newton.supports)
 
 
-def fused_newton_for(m, fused: bool | str | None) -> bool | str:
-    """Whether `step` fuses the Newton solve on model `m` for `fused`: as given, or for None on a
-    GPU where `m` allows it (MJX-JAX, Newton, pyramidal cones)."""
+# The most robots stepped together for which `fused_newton=None` fuses. One program a robot is
+# fast while all of them run at once: 1.41x at 30 robots, 0.52x at 16,384 (H100, session 10).
+# The crossover is not measured; 256 is two programs on each of an H100's 132 SMs, by estimate.
+FUSED_MAX_ROBOTS = 256
+
+
+def fused_newton_for(m, fused: bool | str | None, robots: int = 1) -> bool | str:
+    """Whether `step` fuses the Newton solver on model `m` for `fused`: as given, or for None on
+    a GPU where `m` allows it (MJX-JAX, Newton, pyramidal cones) and at most `FUSED_MAX_ROBOTS`
+    `robots` are stepped together."""
     if fused is not None:
         return fused
-    return jax.default_backend() == "gpu" and _why_not_fused(m) is None
+    return (jax.default_backend() == "gpu" and robots <= FUSED_MAX_ROBOTS
+            and _why_not_fused(m) is None)
 
 
 def _why_not_exact(m) -> str | None:

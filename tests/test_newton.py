@@ -96,6 +96,27 @@ def test_fused_newton_refuses_what_it_does_not_handle():
         with pytest.raises(ValueError, match=why):
             solver_loop.step(model, d, False, "zoom", True)
         assert not solver_loop.fused_newton_for(model, None)
-    assert not solver_loop.fused_newton_for(mx, None)            # this CPU
     assert solver_loop.fused_newton_for(mx, True)
-    assert dataclasses.replace(TINY, fused_newton=None).fused_newton is None
+
+
+def test_default_fuses_on_a_gpu_for_small_programs(monkeypatch):
+    """`fused_newton=None` (the default): off on a CPU; on a GPU, on for up to
+    `FUSED_MAX_ROBOTS` robots a program (a sweep's runs counted), where the model allows it."""
+    from mujoco import mjx
+    assert Config().fused_newton is None
+    mx = rollout.make_mjx_model(TINY)
+    cfg = dataclasses.replace(TINY, fused_newton=None)
+    assert rollout.resolved(cfg, mx, 30).fused_newton is False          # this CPU
+    monkeypatch.setattr(jax, "default_backend", lambda: "gpu")
+    cap = solver_loop.FUSED_MAX_ROBOTS
+    assert rollout.resolved(cfg, mx, 30).fused_newton is True
+    assert rollout.resolved(cfg, mx, cap + 1).fused_newton is False
+    assert rollout.resolved(dataclasses.replace(cfg, fused_newton=False), mx, 30).fused_newton \
+        is False
+    elliptic = mx.replace(opt=mx.opt.replace(cone=mjx.ConeType.ELLIPTIC))
+    assert rollout.resolved(cfg, elliptic, 30).fused_newton is False
+    # inside a sweep's vmap over runs, every run's robots count
+    runs = jax.vmap(lambda x: jnp.float32(rollout.resolved(cfg, mx, 30).fused_newton) + x,
+                    axis_name=rollout.RUNS_AXIS)
+    assert runs(jnp.zeros(2)).tolist() == [1.0, 1.0]
+    assert runs(jnp.zeros(cap // 30 + 1)).tolist() == [0.0] * (cap // 30 + 1)
