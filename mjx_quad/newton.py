@@ -33,6 +33,7 @@ from mujoco import mjx
 
 _MIN_BLOCK = 16   # Triton's dot wants each dimension at least 16
 _MINVAL = mujoco.mjMINVAL
+_MAX_ROWS = 256   # padded constraint rows `solve_constraints` takes (`fits`)
 
 
 def _pow2(n: int) -> int:
@@ -166,7 +167,7 @@ def _solver_kernel(n, always_rows, iterations, warm, m_ref, j_ref, d_ref, aref_r
     prev_cost = jnp.float32(jnp.inf)
     grad, mgrad = gradient(ma, qfrc, active)
     search = -mgrad
-    for trip in range(iterations):
+    for _ in range(iterations):
         # MJX's loop condition; once false it stays false, so the trip count needs no check
         go = ~(((prev_cost - cost) / trace < tol)
                | (jnp.sqrt(jnp.sum(grad * grad)) / trace < tol)) if iterations > 1 else True
@@ -187,15 +188,15 @@ def _solver_kernel(n, always_rows, iterations, warm, m_ref, j_ref, d_ref, aref_r
     qfrc_ref[...] = qfrc
 
 
-def solver_supports(m) -> str | None:
-    """None if the whole-solver kernel applies to the MJX-JAX model `m`, else why not."""
-    from mjx_quad import line_search
-    return supports(m) or line_search.supports(m)
+def fits(d) -> bool:
+    """Whether `solve_constraints` holds `d`'s constraint rows: its line search takes a rows x
+    rows matrix in registers (this body: 76 rows, padded to 128)."""
+    return _pow2(d._impl.efc_J.shape[0]) <= _MAX_ROWS
 
 
 def solve_constraints(m, d):
     """Drop-in for `mujoco.mjx._src.solver.solve` (Newton, pyramidal cones, no friction loss,
-    the exact line search): the whole solver as one kernel a robot."""
+    the exact line search; `fits(d)`): the whole solver as one kernel a robot."""
     from mujoco.mjx._src.types import DisableBit
     impl = d._impl
     n, r = m.nv, impl.efc_J.shape[0]

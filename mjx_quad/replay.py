@@ -291,9 +291,9 @@ def _mjx_fn(cfg, record: bool):
 
     @xla.jit
     def run(phys, genomes, pert):
-        cfg = rollout.resolved(cfg, mx, genomes.shape[0])
-        d0 = rollout.initial_data(cfg, mx, genomes.shape[0])
-        trial = functools.partial(_mjx_trial, cfg, mx, phys, legs, record, d0)
+        c = rollout.resolved(cfg, mx, genomes.shape[0])
+        d0 = rollout.initial_data(c, mx, genomes.shape[0])
+        trial = functools.partial(_mjx_trial, c, mx, phys, legs, record, d0)
         return jax.vmap(trial)(genomes, pert.qpos, pert.qvel, pert.friction_scale)
 
     return run

@@ -103,7 +103,10 @@ def _update_gradient(m, d, ctx):
 
 def _solve(m, d):
     if getattr(_state, "fused", None) == "solver":
-        return newton.solve_constraints(m, d)
+        if newton.fits(d):
+            return newton.solve_constraints(m, d)
+        with fused_newton("gradient"):   # too many rows for one program: fuse the solves only
+            return _SOLVE(m, d)
     return _SOLVE(m, d)
 
 
@@ -218,7 +221,8 @@ def step(m, d, straight: bool | None = False, line_search: str | None = "zoom",
     or "exact" (`line_search.linesearch`; MJX-JAX only); None: exact on a GPU where the model
     allows it (there 1.35x at batch 30, H100; on a CPU no faster), else zoom. `fused`: the Newton
     solver as one kernel a robot (`newton`; with the zoom search, or `fused="gradient"`, only its
-    linear solves); None: on a GPU where the model allows it."""
+    linear solves); None: on a GPU where the model allows it, as for one robot (`rollout.resolved`
+    decides None for a whole program)."""
     if line_search is not None and line_search not in LINE_SEARCHES:
         raise ValueError(f"line_search must be one of {LINE_SEARCHES} or None, got {line_search!r}")
     if straight is None:
@@ -231,7 +235,7 @@ def step(m, d, straight: bool | None = False, line_search: str | None = "zoom",
     fused = fused_newton_for(m, fused)
     why = _why_not_fused(m) if fused else None
     if why:
-        raise ValueError(f"fused_newton=True cannot be used here: {why}")
+        raise ValueError(f"fused_newton={fused!r} cannot be used here: {why}")
     if not (INSTALLED and m.impl == mjx.Impl.JAX):
         return mjx.step(m, d)   # MJX-Warp, or an MJX whose solver could not be patched
     iterations = m.opt.iterations
