@@ -7,6 +7,10 @@ its own perturbation with it). Chaos turns any rounding difference into centimet
 columns are the largest |difference| in distance over the batch.
 
     python benchmarks/determinism.py --impls jax warp --batch 30 [--line-searches zoom exact]
+        [--fused none false]
+
+(`--fused`: `Config.fused_newton` for the MJX-JAX rows; "none", the package's default, fuses the
+Newton solver on a GPU at this batch; a saved result's own config is unfused.)
 """
 
 import argparse
@@ -30,6 +34,9 @@ def main() -> None:
     ap.add_argument("--impls", nargs="+", default=["jax"], choices=["jax", "warp"])
     ap.add_argument("--line-searches", nargs="+", default=["zoom"], choices=["zoom", "exact"],
                     help="MJX-JAX rows for each (MJX-Warp: zoom only)")
+    ap.add_argument("--fused", nargs="+", default=["none"],
+                    choices=["none", "false", "true", "gradient"],
+                    help="Config.fused_newton for the MJX-JAX rows")
     ap.add_argument("--batch", type=int, default=30)
     ap.add_argument("--shift", type=int, default=7)
     ap.add_argument("--angle", type=float, default=0.01)
@@ -40,12 +47,15 @@ def main() -> None:
     flags = os.environ.get("XLA_FLAGS", "")
     print(f"walker {a.result}, batch {a.batch}, device {jax.devices()[0].device_kind}, "
           f"XLA_FLAGS={flags!r}\n")
-    print("| impl | line search | mean distance (m) | max diff, same batch again (m) | "
+    print("| impl | line search | fused_newton | mean distance (m) | max diff, same batch again (m) | "
           f"max diff, batch rolled by {a.shift} (m) | identical again | s |")
-    print("|---|---|---|---|---|---|---|")
-    rows = [(i, ls) for i in a.impls for ls in a.line_searches if i == "jax" or ls == "zoom"]
-    for impl, ls in rows:
-        cfg = dataclasses.replace(r.config, impl=impl, line_search=ls)
+    print("|---|---|---|---|---|---|---|---|")
+    value = {"none": None, "false": False, "true": True, "gradient": "gradient"}
+    rows = [(i, ls, f) for i in a.impls for ls in a.line_searches for f in a.fused
+            if i == "jax" or (ls == "zoom" and f in ("none", "false"))]
+    for impl, ls, f in rows:
+        fused = value[f] if impl == "jax" else False
+        cfg = dataclasses.replace(r.config, impl=impl, line_search=ls, fused_newton=fused)
         mx = rollout.make_mjx_model(cfg)
         phys = body.physics_from_config(cfg)
         run = xla.jit(lambda g, p, cfg=cfg, mx=mx, phys=phys:
@@ -55,7 +65,8 @@ def main() -> None:
         d2 = np.asarray(run(genomes, pert))
         rolled = jax.tree.map(lambda x: jnp.roll(x, a.shift, axis=0), pert)
         d3 = np.roll(np.asarray(run(genomes, rolled)), -a.shift)
-        print(f"| {impl} | {ls} | {d1.mean():.4f} | {np.abs(d2 - d1).max():.2e} | "
+        shown = rollout.resolved(cfg, mx, a.batch).fused_newton
+        print(f"| {impl} | {ls} | {shown} | {d1.mean():.4f} | {np.abs(d2 - d1).max():.2e} | "
               f"{np.abs(d3 - d1).max():.2e} | {bool(np.array_equal(d1, d2))} | "
               f"{time.perf_counter() - t0:.0f} |", flush=True)
 
