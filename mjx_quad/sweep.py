@@ -196,9 +196,6 @@ def evolve_runs(configs: Sequence[Config], progress: Callable[[str], None] | Non
     results: list[Result] = []
     t_start = time.perf_counter()
     warm = None
-    if evolution._host_idle_while_running():   # as in `evolve`: compile the re-trials meanwhile
-        warm = evolution.precompile(_retrial_program(base), *_retrial_inputs(
-            _padded(configs[:group], group), np.zeros((group, base.genome_size), np.float32)))
     with contextlib.ExitStack() as stack:
         if stop is None:
             stop = stack.enter_context(ckpt.StopOnSignal(enabled=root is not None))
@@ -213,6 +210,10 @@ def evolve_runs(configs: Sequence[Config], progress: Callable[[str], None] | Non
                 results += done
                 continue
             padded = _padded(chunk_cfgs, group)
+            if warm is None and evolution._host_idle_while_running():
+                # as in `evolve`: compile the re-trials while the first group to run runs
+                warm = evolution.precompile(_retrial_program(base), *_retrial_inputs(
+                    padded, np.zeros((group, base.genome_size), np.float32)))
             states, params = prepare(padded)
             metrics_list, start = [], 0
             with contextlib.ExitStack() as gstack:

@@ -23,7 +23,7 @@ GRID = {"friction": [0.2, 0.5]}
 CK = dataclasses.replace(TINY, checkpoint_every=2)   # 4 generations in 2 chunks of 2
 
 
-def test_interrupted_sweep_resumes_to_the_same_histories(tmp_path):
+def test_interrupted_sweep_resumes_to_the_same_histories(tmp_path, monkeypatch):
     alone = sweep(CK, GRID, SEEDS, progress=None)
     d = tmp_path / "sw"
     lines = []
@@ -46,9 +46,14 @@ def test_interrupted_sweep_resumes_to_the_same_histories(tmp_path):
             np.testing.assert_array_equal(b.history[k], v, err_msg=k)
         np.testing.assert_array_equal(b.best_genome, a.best_genome)
         assert a.fragility == b.fragility
-    lines.clear()     # a finished sweep resumes from its saved Results: nothing is recomputed
+    lines.clear()     # a finished sweep resumes from its saved Results: nothing is recomputed,
+    from mjx_quad import evolution   # nor are the re-trials compiled in the background (a GPU's)
+    started = []
+    monkeypatch.setattr(evolution, "_host_idle_while_running", lambda: True)
+    monkeypatch.setattr(evolution, "precompile", lambda *a: started.append(a))
     again = sweep(CK, GRID, SEEDS, progress=lines.append, resume=d)
     assert not any(x.startswith("gen") for x in lines), lines
+    assert started == []
     for a, b in zip(alone.results, again.results):
         np.testing.assert_array_equal(b.history["best"], a.history["best"])
 
