@@ -71,8 +71,11 @@ def _parser() -> argparse.ArgumentParser:
 
 
 def parse_value(text: str):
-    """A `--set` value: JSON (numbers, booleans, lists) when it parses, else the text itself."""
+    """A `--set` value: JSON (numbers, booleans, lists, null) when it parses, None for "none",
+    else the text itself."""
     import json
+    if text.lower() == "none":
+        return None
     try:
         v = json.loads(text)
     except ValueError:

@@ -57,3 +57,12 @@ def test_cli_evolve_writes_result(tmp_path, capsys):
     assert "gen    2/4" in out and "robot-steps/s" in out
     r = Result.load(tmp_path / "r")
     assert r.config == TINY
+
+
+def test_set_values_parse_as_config_fields_expect():
+    parsed = cli.parse_assignments(["friction=0.5", "fused_newton=true", "line_search=none",
+                                    "unroll_solver=null", "impl=warp",
+                                    "period_bounds=[0.5, 4]", "task=stand"])
+    assert parsed == {"friction": 0.5, "fused_newton": True, "line_search": None,
+                      "unroll_solver": None, "impl": "warp",
+                      "period_bounds": (0.5, 4), "task": "stand"}
