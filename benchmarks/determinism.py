@@ -26,6 +26,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 from mjx_quad import Result, analysis, body, rollout, xla  # noqa: E402
+from mjx_quad.cli import parse_value  # noqa: E402
 
 
 def main() -> None:
@@ -50,11 +51,10 @@ def main() -> None:
     print("| impl | line search | fused_newton | mean distance (m) | max diff, same batch again (m) | "
           f"max diff, batch rolled by {a.shift} (m) | identical again | s |")
     print("|---|---|---|---|---|---|---|---|")
-    value = {"none": None, "false": False, "true": True, "gradient": "gradient"}
     rows = [(i, ls, f) for i in a.impls for ls in a.line_searches for f in a.fused
             if i == "jax" or (ls == "zoom" and f in ("none", "false"))]
     for impl, ls, f in rows:
-        fused = value[f] if impl == "jax" else False
+        fused = parse_value(f) if impl == "jax" else False
         cfg = dataclasses.replace(r.config, impl=impl, line_search=ls, fused_newton=fused)
         mx = rollout.make_mjx_model(cfg)
         phys = body.physics_from_config(cfg)

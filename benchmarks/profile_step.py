@@ -50,7 +50,18 @@ from mujoco import mjx  # noqa: E402  (after mjx_quad, which hides MJX's Warp no
 
 import throughput  # noqa: E402  (benchmarks/throughput.py: the same rollout program)
 
-VARIANTS = ("default", "loop", "straight", "cg", "exact", "fused", "solver")
+# Each variant's Config fields (those it leaves out are the config's own).
+_MJX_ZOOM = {"line_search": "zoom", "fused_newton": False}
+SETTINGS = {
+    "default": {},
+    "loop": {"unroll_solver": False, **_MJX_ZOOM},
+    "straight": {"unroll_solver": True, **_MJX_ZOOM},
+    "cg": _MJX_ZOOM,
+    "exact": {"unroll_solver": True, "line_search": "exact", "fused_newton": False},
+    "fused": {"unroll_solver": True, "line_search": "exact", "fused_newton": "gradient"},
+    "solver": {"unroll_solver": True, "line_search": "exact", "fused_newton": True},
+}
+VARIANTS = tuple(SETTINGS)
 CONCURRENT = {"xla_gpu_command_buffer_scheduling_mode": "CONCURRENT"}
 
 # Stages of MJX's step: (module, function) wrapped in a named scope of the function's name, so
@@ -141,14 +152,7 @@ def variant(cfg, name, batch, steps, top):
 
 
 def _variant(cfg, name, label, batch, steps, top):
-    unroll = {"loop": False, "straight": True, "exact": True, "fused": True,
-              "solver": True}.get(name, cfg.unroll_solver)
-    c = dataclasses.replace(cfg, trial_seconds=steps * TIMESTEP, unroll_solver=unroll,
-                            line_search={"loop": "zoom", "straight": "zoom", "cg": "zoom",
-                                         "exact": "exact", "fused": "exact",
-                                         "solver": "exact"}.get(name, cfg.line_search),
-                            fused_newton={"default": cfg.fused_newton, "fused": "gradient",
-                                          "solver": True}.get(name, False))
+    c = dataclasses.replace(cfg, trial_seconds=steps * TIMESTEP, **SETTINGS[name])
     mx = rollout.make_mjx_model(c)
     if name == "cg":
         mx = mx.replace(opt=mx.opt.replace(solver=mjx.SolverType.CG))

@@ -404,9 +404,9 @@ def _host_idle_while_running() -> bool:
 
 
 def _precompile_retrials(cfg: Config, mx) -> threading.Thread | None:
-    """On a GPU, starts compiling the end-of-run re-trials' program (36-40 s for a GPU's
-    straight-traced step) while the generations run, when the host's cores are otherwise idle. On
-    a CPU the generations use the cores it would take (measured: no gain), so None."""
+    """On a GPU, starts compiling the end-of-run re-trials' program (7.5-40 s on an H100, with the
+    step's levers) while the generations run, when the host's cores are otherwise idle. On a CPU
+    the generations use the cores it would take (measured: no gain), so None."""
     if not _host_idle_while_running():
         return None
     return precompile(_cached_retrial(cfg, cfg.retrials, float(cfg.retrial_angle), mx),

@@ -105,17 +105,29 @@ def _call(kernel, out_shape, *args, warps: int = 4):
                           compiler_params=pltriton.CompilerParams(num_warps=warps))(*args)
 
 
-def solve(mass, jac, weight, grad):
-    """x with (mass + jac' diag(weight) jac) x = grad, for one robot (vmap it for a batch)."""
+def _vec(v, size: int):
+    """`v` in float32, zero-padded to `size`."""
+    return jnp.pad(v.astype(jnp.float32), (0, size - v.shape[0]))
+
+
+def _padded_system(mass, jac):
+    """(mass, jac) in float32 padded to powers of two (the padded dofs: identity rows of the
+    mass matrix and zero Jacobian columns, so with a zero right-hand side they stay 0), and the
+    padded dof and row counts."""
     n, r = mass.shape[0], jac.shape[0]
     nn, rr = _pow2(n), _pow2(r)
-    f32 = jnp.float32
-    pad = (jnp.arange(nn) >= n).astype(f32)   # the padded dofs: identity rows, zero gradient
-    mp = jnp.pad(mass.astype(f32), ((0, nn - n), (0, nn - n))) + jnp.diag(pad)
-    jp = jnp.pad(jac.astype(f32), ((0, rr - r), (0, nn - n)))
-    wp = jnp.pad(weight.astype(f32), (0, rr - r))
-    gp = jnp.pad(grad.astype(f32), (0, nn - n))
-    x = _call(functools.partial(_kernel, n), jax.ShapeDtypeStruct((nn,), f32), mp, jp, wp, gp)
+    pad = (jnp.arange(nn) >= n).astype(jnp.float32)
+    mp = jnp.pad(mass.astype(jnp.float32), ((0, nn - n), (0, nn - n))) + jnp.diag(pad)
+    jp = jnp.pad(jac.astype(jnp.float32), ((0, rr - r), (0, nn - n)))
+    return mp, jp, nn, rr
+
+
+def solve(mass, jac, weight, grad):
+    """x with (mass + jac' diag(weight) jac) x = grad, for one robot (vmap it for a batch)."""
+    n = mass.shape[0]
+    mp, jp, nn, rr = _padded_system(mass, jac)
+    x = _call(functools.partial(_kernel, n), jax.ShapeDtypeStruct((nn,), jnp.float32), mp, jp,
+              _vec(weight, rr), _vec(grad, nn))
     return x[:n].astype(grad.dtype)
 
 
@@ -200,21 +212,17 @@ def solve_constraints(m, d):
     from mujoco.mjx._src.types import DisableBit
     impl = d._impl
     n, r = m.nv, impl.efc_J.shape[0]
-    nn, rr = _pow2(n), _pow2(r)
     f32 = jnp.float32
-    vec = lambda v, size: jnp.pad(v.astype(f32), (0, size - v.shape[0]))
-    pad = (jnp.arange(nn) >= n).astype(f32)
-    mass = jnp.pad(impl.M.astype(f32), ((0, nn - n), (0, nn - n))) + jnp.diag(pad)
-    jac = jnp.pad(impl.efc_J.astype(f32), ((0, rr - r), (0, nn - n)))
-    params = vec(jnp.reshape(jnp.asarray(m.opt.tolerance, f32), (1,)), _MIN_BLOCK)
+    mass, jac, nn, rr = _padded_system(impl.M, impl.efc_J)
+    params = _vec(jnp.reshape(jnp.asarray(m.opt.tolerance, f32), (1,)), _MIN_BLOCK)
     warm = not (int(m.opt.disableflags) & int(DisableBit.WARMSTART))
     kernel = functools.partial(_solver_kernel, n, int(impl.ne + impl.nf), int(m.opt.iterations),
                                warm)
     shapes = (jax.ShapeDtypeStruct((nn,), f32), jax.ShapeDtypeStruct((rr,), f32),
               jax.ShapeDtypeStruct((nn,), f32))
-    qacc, force, qfrc = _call(kernel, shapes, mass, jac, vec(impl.efc_D, rr),
-                              vec(impl.efc_aref, rr), vec(d.qfrc_smooth, nn),
-                              vec(d.qacc_smooth, nn), vec(d.qacc_warmstart, nn), params)
+    qacc, force, qfrc = _call(kernel, shapes, mass, jac, _vec(impl.efc_D, rr),
+                              _vec(impl.efc_aref, rr), _vec(d.qfrc_smooth, nn),
+                              _vec(d.qacc_smooth, nn), _vec(d.qacc_warmstart, nn), params)
     dt = d.qacc.dtype
     return d.tree_replace({"qfrc_constraint": qfrc[:n].astype(dt), "qacc": qacc[:n].astype(dt),
                            "_impl.efc_force": force[:r].astype(dt)})

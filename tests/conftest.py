@@ -19,6 +19,20 @@ TINY_TRIALS = Config(population=6, elite_fraction=0.34, generations=2, chunk=2,
                      perturb_velocity=0.1, seed=3)
 
 
+def crashing_states(mx, n: int, seed: int, warmstart: bool = False):
+    """`n` contact-rich states of MJX model `mx`: the robot dropped into the floor (torso at
+    0.12 m) with N(0, 3) joint velocities; `warmstart`: a warm start of twice those, so the
+    solver compares it with the smooth acceleration."""
+    import jax
+    import jax.numpy as jnp
+    import numpy as np
+    from mujoco import mjx
+    d = mjx.make_data(mx)
+    qvel = jnp.asarray(np.random.default_rng(seed).normal(0, 3, (n, mx.nv)), jnp.float32)
+    return jax.vmap(lambda v: d.replace(qvel=v, qpos=d.qpos.at[2].set(0.12),
+                                        **({"qacc_warmstart": 2 * v} if warmstart else {})))(qvel)
+
+
 @pytest.fixture(scope="session")
 def tiny_result():
     return evolve(TINY, progress=None)

@@ -4,13 +4,12 @@ a search direction, and the same physics as MJX's own line search run to converg
 import dataclasses
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 import pytest
 
 from mjx_quad import Config, ConfigError, ga, line_search, rollout, solver_loop
 
-from conftest import TINY
+from conftest import TINY, crashing_states
 from test_rollout import _distances
 
 
@@ -55,7 +54,6 @@ def vigorous():
 def test_exact_line_search_is_mjx_line_search_converged(vigorous):
     """One step from contact-rich states: the exact line search lands where MJX's zoom search
     does when it is given iterations and tolerance to converge; whole short trials agree."""
-    from mujoco import mjx
     short = dataclasses.replace(TINY, trial_seconds=0.3)
     mx = rollout.make_mjx_model(short)
     exact_cfg = dataclasses.replace(short, line_search="exact")
@@ -67,10 +65,7 @@ def test_exact_line_search_is_mjx_line_search_converged(vigorous):
     np.testing.assert_allclose(straight, exact, atol=1e-5)
     conv = mx.replace(opt=mx.opt.replace(iterations=60, ls_iterations=50, tolerance=1e-10,
                                          ls_tolerance=1e-5))
-    d = mjx.make_data(mx)
-    rng = np.random.default_rng(1)
-    qvel = jnp.asarray(rng.normal(0, 3, (8, mx.nv)), jnp.float32)   # crashing into the floor
-    states = jax.vmap(lambda v: d.replace(qvel=v, qpos=d.qpos.at[2].set(0.12)))(qvel)
+    states = crashing_states(mx, 8, seed=1)
     solve = lambda m, ls: np.asarray(jax.jit(jax.vmap(
         lambda s: solver_loop.step(m, s, False, ls).qacc))(states))
     rel = lambda a, b: (np.abs(a - b).max(-1) / np.abs(b).max(-1)).max()
@@ -90,9 +85,7 @@ def test_default_line_search_is_exact_on_a_gpu_and_zoom_on_a_cpu(monkeypatch):
     elliptic = mx.replace(opt=mx.opt.replace(cone=mjx.ConeType.ELLIPTIC))
     assert solver_loop.line_search_for(mx, None) == "zoom"          # this CPU
     assert solver_loop.line_search_for(mx, "exact") == "exact"
-    d = mjx.make_data(mx)
-    states = jax.vmap(lambda v: d.replace(qvel=v, qpos=d.qpos.at[2].set(0.12)))(
-        jnp.asarray(np.random.default_rng(2).normal(0, 3, (4, mx.nv)), jnp.float32))
+    states = crashing_states(mx, 4, seed=2)
     solve = lambda ls: np.asarray(jax.jit(jax.vmap(
         lambda s: solver_loop.step(mx, s, False, ls).qacc))(states))
     np.testing.assert_array_equal(solve(None), solve("zoom"))

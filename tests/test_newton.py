@@ -11,7 +11,7 @@ import pytest
 
 from mjx_quad import Config, ConfigError, newton, rollout, solver_loop
 
-from conftest import TINY
+from conftest import TINY, crashing_states
 
 
 def _mjx_solve(mass, jac, weight, grad):
@@ -43,12 +43,8 @@ def test_solve_is_the_cholesky_solve(nv, rows):
 @pytest.fixture(scope="module")
 def crashing():
     """Contact-rich states (the robot dropped into the floor) and MJX's own step from them."""
-    from mujoco import mjx
     mx = rollout.make_mjx_model(TINY)
-    d = mjx.make_data(mx)
-    qvel = jnp.asarray(np.random.default_rng(1).normal(0, 3, (8, mx.nv)), jnp.float32)
-    states = jax.vmap(lambda v: d.replace(qvel=v, qpos=d.qpos.at[2].set(0.12),
-                                          qacc_warmstart=2 * v))(qvel)
+    states = crashing_states(mx, 8, seed=1, warmstart=True)
     return mx, states, _step(mx, states, False)
 
 
