@@ -110,16 +110,39 @@ def _vec(v, size: int):
     return jnp.pad(v.astype(jnp.float32), (0, size - v.shape[0]))
 
 
-def _padded_system(mass, jac):
-    """(mass, jac) in float32 padded to powers of two (the padded dofs: identity rows of the
-    mass matrix and zero Jacobian columns, so with a zero right-hand side they stay 0), and the
-    padded dof and row counts."""
-    n, r = mass.shape[0], jac.shape[0]
-    nn, rr = _pow2(n), _pow2(r)
+def _padded_mass(mass):
+    """`mass` in float32 padded to a power of two (the padded dofs: identity rows, so with a zero
+    right-hand side they stay 0), and the padded dof count."""
+    n = mass.shape[0]
+    nn = _pow2(n)
     pad = (jnp.arange(nn) >= n).astype(jnp.float32)
-    mp = jnp.pad(mass.astype(jnp.float32), ((0, nn - n), (0, nn - n))) + jnp.diag(pad)
+    return jnp.pad(mass.astype(jnp.float32), ((0, nn - n), (0, nn - n))) + jnp.diag(pad), nn
+
+
+def _padded_system(mass, jac):
+    """(mass, jac) in float32 padded to powers of two (`_padded_mass`; zero Jacobian columns for
+    the padded dofs), and the padded dof and row counts."""
+    mp, nn = _padded_mass(mass)
+    r, n = jac.shape
+    rr = _pow2(r)
     jp = jnp.pad(jac.astype(jnp.float32), ((0, rr - r), (0, nn - n)))
     return mp, jp, nn, rr
+
+
+def _mass_kernel(n, m_ref, g_ref, x_ref):
+    x_ref[...] = _cho_solve(m_ref[...], g_ref[...], n)
+
+
+def solve_mass(mass, x):
+    """mass^-1 x for one robot's dense mass matrix, factorised as it solves: a drop-in for MJX's
+    `factor_m` then `solve_m` (dense), one kernel instead of about 12. `x`: (nv,) or (nv, k)."""
+    if x.ndim == 2:
+        return jax.vmap(lambda col: solve_mass(mass, col), in_axes=1, out_axes=1)(x)
+    n = mass.shape[0]
+    mp, nn = _padded_mass(mass)
+    out = _call(functools.partial(_mass_kernel, n), jax.ShapeDtypeStruct((nn,), jnp.float32), mp,
+                _vec(x, nn))
+    return out[:n].astype(x.dtype)
 
 
 def solve(mass, jac, weight, grad):

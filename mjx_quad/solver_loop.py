@@ -46,6 +46,7 @@ _state = threading.local()
 _ZOOM = None   # MJX's own line search, once installed
 _GRADIENT = None   # MJX's own gradient update, once installed
 _SOLVE = None   # MJX's own solver, once installed
+_FACTOR_M = _SOLVE_M = None   # MJX's own mass-matrix factorisation and solve, once installed
 
 
 def _masked_scan(cond_fun, body_fun, init_val, trips: int, straight: bool):
@@ -110,12 +111,46 @@ def _solve(m, d):
     return _SOLVE(m, d)
 
 
+def _mass_fused(m) -> bool:
+    from mujoco.mjx._src import support
+    return getattr(_state, "fused", None) is not None and not support.is_sparse(m)
+
+
+def _factor_m(m, d):
+    if _mass_fused(m):
+        return d   # `_solve_m` factorises as it solves; qLD is left as it was
+    return _FACTOR_M(m, d)
+
+
+def _solve_m(m, d, x):
+    if _mass_fused(m):
+        return newton.solve_mass(d._impl.M, x)
+    return _SOLVE_M(m, d, x)
+
+
+def _install_mass() -> None:
+    """With `fused_newton`, the smooth stage's dense mass-matrix factorisation and solve (MJX's
+    `smooth.factor_m`, `smooth.solve_m`, about 12 kernels) become one kernel, `newton.solve_mass`
+    (MJX's own if this MJX moved them)."""
+    global _FACTOR_M, _SOLVE_M
+    try:
+        from mujoco.mjx._src import smooth
+    except ImportError:
+        return
+    if smooth.factor_m is _factor_m or not (callable(getattr(smooth, "factor_m", None))
+                                            and callable(getattr(smooth, "solve_m", None))):
+        return
+    _FACTOR_M, _SOLVE_M = smooth.factor_m, smooth.solve_m
+    smooth.factor_m, smooth.solve_m = _factor_m, _solve_m
+
+
 def _install() -> bool:
     global _ZOOM, _GRADIENT, _SOLVE
     try:
         from mujoco.mjx._src import solver
     except ImportError:
         return False
+    _install_mass()
     if isinstance(getattr(solver, "jax", None), _Jax):
         return True
     if (getattr(solver, "jax", None) is not jax or not callable(getattr(solver, "solve", None))

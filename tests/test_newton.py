@@ -72,10 +72,41 @@ def test_fused_solver_lowers_to_one_triton_kernel(crashing, monkeypatch):
         lambda s: solver_loop.step(mx, s, True, "exact", fused).qacc)).trace(states).lower(
             lowering_platforms=("cuda",)).as_text()
     fused, plain = lower(True), lower(False)
-    assert fused.count("__gpu$xla.gpu.triton") == 1 and "xla.gpu.triton" not in plain
-    # the solver's factorisations are gone; the smooth dynamics' one is left to MJX
+    # the solver and the smooth stage's mass-matrix solve: no library factorisation left
+    assert fused.count("__gpu$xla.gpu.triton") == 2 and "xla.gpu.triton" not in plain
     chol = lambda text: text.count("call @_cholesky(")
-    assert chol(fused) == 1 < chol(plain)
+    assert chol(fused) == 0 < chol(plain)
+
+
+def test_solve_mass_is_mjx_factor_and_solve():
+    """`solve_mass` against MJX's dense `factor_m` + `solve_m` (one vector, and columns)."""
+    rng = np.random.default_rng(3)
+    a = rng.normal(size=(4, 14, 14))
+    mass = (a @ a.transpose(0, 2, 1) * 0.01 + 0.02 * np.eye(14)).astype(np.float32)
+    x = rng.normal(size=(4, 14, 3)).astype(np.float32)
+    want = np.linalg.solve(mass.astype(np.float64), x.astype(np.float64))
+    got = np.asarray(jax.jit(jax.vmap(newton.solve_mass))(mass, x))
+    vec = np.asarray(jax.jit(jax.vmap(newton.solve_mass))(mass, x[..., 0]))
+    assert got.shape == x.shape
+    np.testing.assert_allclose(got, want, rtol=2e-3, atol=2e-3 * np.abs(want).max())
+    np.testing.assert_array_equal(vec, got[..., 0])
+
+
+def test_fused_step_with_euler_damping(crashing):
+    """With MJX's implicit Euler damping on, the integrator factorises M + dt diag(damping)
+    itself: the fused step's `solve_m` must solve with that matrix, not the plain one."""
+    from mujoco import mjx
+    mx, states, _ = crashing
+    damped = mx.replace(opt=mx.opt.replace(disableflags=int(mx.opt.disableflags)
+                                           & ~int(mjx.DisableBit.EULERDAMP)),
+                        dof_damping=mx.dof_damping * 0 + 5.0)
+    step = lambda fused: np.asarray(jax.jit(jax.vmap(
+        lambda s: solver_loop.step(damped, s, False, "exact", fused).qvel))(states))
+    plain, got = step(False), step(True)
+    undamped = np.asarray(jax.jit(jax.vmap(
+        lambda s: solver_loop.step(mx, s, False, "exact", False).qvel))(states))
+    assert np.abs(plain - undamped).max() > 1e-3   # the damping term matters here
+    assert (np.abs(got - plain).max(-1) / np.abs(plain).max(-1)).max() < 1e-4
 
 
 def test_fused_newton_refuses_what_it_does_not_handle():
