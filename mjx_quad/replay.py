@@ -28,7 +28,6 @@ import jax
 import jax.numpy as jnp
 import mujoco
 import numpy as np
-from mujoco import mjx
 
 from mjx_quad import body, policy, rollout, solver_loop, xla
 from mjx_quad.config import TIMESTEP
