@@ -14,6 +14,9 @@ and 76 constraint rows (padded to powers of two, 16 and 128) stay in registers:
   only small programs (`solver_loop.FUSED_MAX_ROBOTS`).
 - `update_gradient` replaces `solver._update_gradient` alone (for MJX's zoom search, or
   `fused_newton="gradient"`): 199 kernels a step, 1.23x at batch 30.
+- `solve_mass` replaces the smooth stage's dense `factor_m` + `solve_m` (a library Cholesky and
+  two triangular solves, about 12 kernels) in either mode: one kernel. Predicted about 1.07x at
+  batch 30 (11 fewer kernels of about 2.9 us); not yet measured on a GPU.
 
 The same arithmetic as MJX's in float32 (the Cholesky is right-looking over the lower triangle,
 MJX's reads the upper), so a step agrees with MJX's to rounding (about 1e-5 of the largest
@@ -92,7 +95,7 @@ def _cho_solve(a, g, n: int):
     return x
 
 
-def _kernel(n, m_ref, j_ref, w_ref, g_ref, x_ref):
+def _solve_kernel(n, m_ref, j_ref, w_ref, g_ref, x_ref):
     x_ref[...] = _cho_solve(_hessian(m_ref[...], j_ref[...], w_ref[...]), g_ref[...], n)
 
 
@@ -149,7 +152,7 @@ def solve(mass, jac, weight, grad):
     """x with (mass + jac' diag(weight) jac) x = grad, for one robot (vmap it for a batch)."""
     n = mass.shape[0]
     mp, jp, nn, rr = _padded_system(mass, jac)
-    x = _call(functools.partial(_kernel, n), jax.ShapeDtypeStruct((nn,), jnp.float32), mp, jp,
+    x = _call(functools.partial(_solve_kernel, n), jax.ShapeDtypeStruct((nn,), jnp.float32), mp, jp,
               _vec(weight, rr), _vec(grad, nn))
     return x[:n].astype(grad.dtype)
 

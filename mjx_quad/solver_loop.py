@@ -19,12 +19,14 @@ iterative line search for `line_search.linesearch`, which finds the same minimum
 
 `step(..., fused=True)` (`Config.fused_newton`, on by default on a GPU for small programs) runs
 the whole solver as one kernel a robot (`newton`; 1.41x more at batch 30), or with the zoom
-search only its linear solves.
+search only its linear solves; either way the smooth stage's mass-matrix factorisation and solve
+are one kernel too (`newton.solve_mass`).
 
 MJX's solver is reached through `mujoco.mjx._src.solver`, a private module: its `jax` name is
 replaced by a forwarder that changes only `lax.while_loop` (and, straight, `lax.scan`'s unrolling),
-and only inside `fixed_trips`; its `_linesearch`, `_update_gradient` and `solve` by ones that are
-MJX's own outside `exact_line_search` and `fused_newton`. If a future MJX moves these, `step`
+and only inside `fixed_trips`; its `_linesearch`, `_update_gradient` and `solve`, and
+`mujoco.mjx._src.smooth`'s `factor_m` and `solve_m`, by ones that are MJX's own outside
+`exact_line_search` and `fused_newton`. If a future MJX moves these, `step`
 falls back to the plain `mjx.step` (same results, slower), or refuses `line_search="exact"` and
 `fused_newton=True`.
 """
