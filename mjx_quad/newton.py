@@ -152,8 +152,8 @@ def solve(mass, jac, weight, grad):
     """x with (mass + jac' diag(weight) jac) x = grad, for one robot (vmap it for a batch)."""
     n = mass.shape[0]
     mp, jp, nn, rr = _padded_system(mass, jac)
-    x = _call(functools.partial(_solve_kernel, n), jax.ShapeDtypeStruct((nn,), jnp.float32), mp, jp,
-              _vec(weight, rr), _vec(grad, nn))
+    x = _call(functools.partial(_solve_kernel, n), jax.ShapeDtypeStruct((nn,), jnp.float32), mp,
+              jp, _vec(weight, rr), _vec(grad, nn))
     return x[:n].astype(grad.dtype)
 
 

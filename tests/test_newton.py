@@ -1,6 +1,6 @@
 """The fused Newton solver (`Config.fused_newton`): the whole solver, or each linear solve (the
-Hessian, its Cholesky factorisation and both substitutions), as one kernel a robot (here, on the
-CPU, in Pallas' interpret mode), against MJX's."""
+Hessian, its Cholesky factorisation and both substitutions), and the smooth stage's mass-matrix
+solve, as one kernel a robot (here, on the CPU, in Pallas' interpret mode), against MJX's."""
 
 import dataclasses
 
@@ -64,7 +64,7 @@ def test_fused_step_is_mjx_step(crashing, fused):
     np.testing.assert_array_equal(_step(mx, states, fused), got)
 
 
-def test_fused_solver_lowers_to_one_triton_kernel(crashing, monkeypatch):
+def test_fused_step_lowers_to_triton_kernels(crashing, monkeypatch):
     """Lowered for CUDA from this CPU: what the GPU compiles, checked where no GPU is."""
     mx, states, _ = crashing
     monkeypatch.setattr(jax, "default_backend", lambda: "gpu")
@@ -79,7 +79,8 @@ def test_fused_solver_lowers_to_one_triton_kernel(crashing, monkeypatch):
 
 
 def test_solve_mass_is_mjx_factor_and_solve():
-    """`solve_mass` against MJX's dense `factor_m` + `solve_m` (one vector, and columns)."""
+    """`solve_mass`, the drop-in for MJX's dense `factor_m` + `solve_m`, against a float64 solve
+    (one vector, and columns)."""
     rng = np.random.default_rng(3)
     a = rng.normal(size=(4, 14, 14))
     mass = (a @ a.transpose(0, 2, 1) * 0.01 + 0.02 * np.eye(14)).astype(np.float32)
