@@ -15,7 +15,6 @@ from pathlib import Path
 
 import jax
 import jax.numpy as jnp
-import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 from mjx_quad import Config, rollout, solver_loop  # noqa: E402
@@ -31,9 +30,9 @@ def main() -> None:
     ap.add_argument("--batch", type=int, default=8)
     args = ap.parse_args()
     mx = rollout.make_mjx_model(Config())
-    d = mjx.make_data(mx)
-    qvel = jnp.asarray(np.random.default_rng(0).normal(0, 3, (args.batch, mx.nv)), jnp.float32)
-    states = jax.vmap(lambda v: d.replace(qvel=v, qpos=d.qpos.at[2].set(0.12)))(qvel)
+    # lowering needs only the shapes: a batch of copies of the initial state
+    states = jax.tree.map(lambda x: jnp.broadcast_to(x, (args.batch, *jnp.shape(x))),
+                          mjx.make_data(mx))
     jax.default_backend = lambda: "gpu"   # lower the GPU's kernels (Triton), not interpret mode
     print("| fused_newton | kernel | Triton IR (kB, serialised) | lowering (s) |")
     print("|---|---|---|---|")
