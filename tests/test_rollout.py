@@ -39,13 +39,14 @@ def test_unrolled_scan_simulates_the_same_trials(genomes):
     """`unroll` is a speed knob: the same trials to float32 rounding, not another physics."""
     run = lambda c: _distances(c, genomes)
     short = dataclasses.replace(TINY, trial_seconds=0.2)
-    np.testing.assert_allclose(run(dataclasses.replace(short, unroll=4)), run(short), atol=1e-5)
+    np.testing.assert_allclose(run(dataclasses.replace(short, unroll=2)), run(short), atol=1e-5)
 
 
 def test_fixed_trip_solver_loop_is_mjx_while_loop(genomes, monkeypatch):
     """`solver_loop.step` traces MJX-JAX's data-dependent solver loop as a fixed-trip scan (no
     host sync a step on a GPU) and simulates the same trials bit for bit; `unroll_solver` traces
-    the trips with no loop at all, the same trials to float32 rounding."""
+    the trips with no loop at all (its trials, with the GPU's exact line search, are checked in
+    test_line_search)."""
     from mujoco import mjx
     from mjx_quad import solver_loop
     mx = rollout.make_mjx_model(TINY)
@@ -61,8 +62,6 @@ def test_fixed_trip_solver_loop_is_mjx_while_loop(genomes, monkeypatch):
     assert short.unroll_solver is None and jax.default_backend() == "cpu"   # so: the loop
     run = lambda c: _distances(c, big, mx)
     fixed = run(short)
-    np.testing.assert_allclose(run(dataclasses.replace(short, unroll_solver=True)), fixed,
-                               atol=1e-6)
     monkeypatch.setattr(solver_loop, "step", lambda m, d, *a: mjx.step(m, d))
     np.testing.assert_array_equal(run(short), fixed)
     assert np.abs(fixed).max() > 1e-4
