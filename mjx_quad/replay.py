@@ -29,7 +29,7 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 
-from mjx_quad import body, policy, rollout, solver_loop, xla
+from mjx_quad import body, policy, rollout, xla
 from mjx_quad.config import TIMESTEP
 
 ENGINES = ("native", "mjx")
@@ -254,20 +254,15 @@ MJX_BATCH = 16   # MJX re-trials run in batches of this size (padded), so one co
 
 
 def _mjx_trial(cfg, mx, phys, legs, record, d0, genome, pert_qpos, pert_qvel, friction_scale):
-    """`rollout._trial` (one robot; vmapped) with the friction scale always applied, that also
-    returns the per-step record when `record`. Checked against rollout in tests/test_replay.py."""
-    m = rollout.loop_inputs(body.apply_physics(mx, phys, friction_scale))
-    qpos0, qvel0 = body.start_pose(cfg.task)
-    qpos0 = jnp.asarray(qpos0, jnp.float32).at[7:15].add(pert_qpos)
-    qvel0 = jnp.asarray(qvel0, jnp.float32).at[6:14].add(pert_qvel)
-    d = d0.replace(qpos=qpos0, qvel=qvel0)
+    """`rollout._trial`'s trial (one robot; vmapped) with the friction scale always applied,
+    returning the per-step record when `record`. Checked against rollout in tests/test_replay.py."""
+    m, d = rollout.trial_start(cfg, mx, phys, d0, pert_qpos, pert_qvel, friction_scale)
     grav = body.gravity(phys.pitch)
 
     def step(d, i):
         u, osc, x, out = _policy_record(cfg, genome, i, d.qpos, d.qvel, grav, phys.friction,
                                         phys.strength)
-        d2 = solver_loop.step(m, d.replace(ctrl=u), cfg.unroll_solver, cfg.line_search,
-                                 cfg.fused_newton)
+        d2 = rollout.physics_step(cfg, m, d, u)
         if not record:
             return d2, None
         # d2's kinematics are those of the state d

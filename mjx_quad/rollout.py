@@ -173,17 +173,29 @@ def loop_inputs(m):
     return jax.tree.unflatten(tree, leaves)
 
 
-def _trial(cfg, mx, phys, d0, genome, pert_qpos, pert_qvel, friction_scale):
-    """One robot, one trial (vmapped by `simulate`), from `d0` (`initial_data`)."""
-    if cfg.perturb_friction > 0:
-        m = body.apply_physics(mx, phys, friction_scale)
-    else:
-        m = body.apply_physics(mx, phys)
-    m = loop_inputs(m)
+def trial_start(cfg, mx, phys, d0, pert_qpos, pert_qvel, friction_scale=None):
+    """One robot's model for the scan over steps (`phys` applied to `mx`, the floor's friction
+    scaled by `friction_scale` unless None) and its first Data: `d0` in the task's start pose
+    with the perturbation added to the joints."""
+    m = (body.apply_physics(mx, phys) if friction_scale is None
+         else body.apply_physics(mx, phys, friction_scale))
     qpos0, qvel0 = body.start_pose(cfg.task)
     qpos0 = jnp.asarray(qpos0, jnp.float32).at[7:15].add(pert_qpos)
     qvel0 = jnp.asarray(qvel0, jnp.float32).at[6:14].add(pert_qvel)
-    d = d0.replace(qpos=qpos0, qvel=qvel0)
+    return loop_inputs(m), d0.replace(qpos=qpos0, qvel=qvel0)
+
+
+def physics_step(cfg, m, d, u):
+    """One time step of the physics under control `u`, with the config's solver settings."""
+    return solver_loop.step(m, d.replace(ctrl=u), cfg.unroll_solver, cfg.line_search,
+                            cfg.fused_newton)
+
+
+def _trial(cfg, mx, phys, d0, genome, pert_qpos, pert_qvel, friction_scale):
+    """One robot, one trial (vmapped by `simulate`), from `d0` (`initial_data`)."""
+    m, d = trial_start(cfg, mx, phys, d0, pert_qpos, pert_qvel,
+                       friction_scale if cfg.perturb_friction > 0 else None)
+    x0 = d.qpos[0]
     ctrl = policy.decode(cfg, genome)
     grav = body.gravity(phys.pitch)
     steps = cfg.steps
@@ -193,8 +205,7 @@ def _trial(cfg, mx, phys, d0, genome, pert_qpos, pert_qvel, friction_scale):
         d, height_sum = carry
         u = policy.control(cfg, ctrl, i * TIMESTEP, d.qpos, d.qvel, grav, phys.friction,
                            phys.strength)
-        d = solver_loop.step(m, d.replace(ctrl=u), cfg.unroll_solver, cfg.line_search,
-                                 cfg.fused_newton)
+        d = physics_step(cfg, m, d, u)
         height_sum = height_sum + jnp.where(i >= half, d.qpos[2], 0.0)
         return (d, height_sum), None
 
@@ -203,7 +214,7 @@ def _trial(cfg, mx, phys, d0, genome, pert_qpos, pert_qvel, friction_scale):
     q = d.qpos
     unstable = ~(jnp.all(jnp.isfinite(q)) & jnp.all(jnp.isfinite(d.qvel))
                  & (jnp.abs(q[0]) < 50) & (jnp.abs(q[1]) < 50) & (q[2] > -1) & (q[2] < 5))
-    distance = jnp.where(unstable, 0.0, q[0] - qpos0[0])
+    distance = jnp.where(unstable, 0.0, q[0] - x0)
     if cfg.task == "walk":
         fitness = jnp.maximum(distance, 0.0) ** 2
     else:
