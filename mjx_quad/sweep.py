@@ -436,8 +436,20 @@ def champions(results: Sequence[Result], k: int | None = None) -> list[dict]:
     standard ones (`evolution.retrial_key`, as in `Result.fragility`), so its reported mean is not
     the maximum of noisy means. Returns per run the genome, its unperturbed distance, its
     held-out re-trial summary, its selection summary and which candidate it was (0 = the
-    best-scored genome). All trials of all runs are simulated in a few batches."""
-    base = program_key(results[0].config)
+    best-scored genome). The trials of all runs of one program are simulated in a few batches;
+    runs of other programs (another trial length, task, network, ...) each under their own."""
+    groups: dict[Config, list[int]] = {}
+    for i, r in enumerate(results):
+        groups.setdefault(program_key(r.config), []).append(i)
+    out: list[dict] = [{}] * len(results)
+    for base, idx in groups.items():
+        for i, c in zip(idx, _program_champions(base, [results[i] for i in idx], k)):
+            out[i] = c
+    return out
+
+
+def _program_champions(base: Config, results: Sequence[Result], k: int | None) -> list[dict]:
+    """`champions` of runs that share the program `base`."""
     cands, cfgs = [], []
     for r in results:
         top = np.argsort(-r.final_fitness, kind="stable")[:k]

@@ -204,3 +204,15 @@ def test_champions_choose_on_selection_trials_and_report_held_out_ones(four_runs
     for r, c in zip(four_runs, only_best):
         assert c["candidate"] == 0
         np.testing.assert_allclose(c["retrial"]["mean"], r.fragility["mean"], rtol=1e-3, atol=1e-5)
+
+
+def test_champions_judge_each_run_under_its_own_program(four_runs):
+    """Runs of two programs (here another trial length) are each re-tried under their own."""
+    from mjx_quad.sweep import champions
+    other = dataclasses.replace(four_runs[1], config=dataclasses.replace(
+        four_runs[1].config, trial_seconds=0.3))
+    alone, mixed = champions([other], k=0), champions([four_runs[0], other], k=0)
+    assert mixed[1]["distance"] == alone[0]["distance"]
+    assert mixed[1]["retrial"]["mean"] == alone[0]["retrial"]["mean"]
+    assert mixed[0]["distance"] == champions([four_runs[0]], k=0)[0]["distance"]
+    assert mixed[0]["distance"] != mixed[1]["distance"]
