@@ -181,6 +181,8 @@ def _sweep(args) -> int:
     from mjx_quad.sweep_figures import write_figures
     from mjx_quad.sweep_spec import load_spec
     spec = load_spec(args.spec, tiny=args.tiny)
+    if args.max_runs is not None and args.max_runs < 1:
+        raise ConfigError(f"--max-runs must be a positive integer, got {args.max_runs}")
     if args.resume:
         if args.out and Path(args.out).resolve() != Path(args.resume).resolve():
             raise ConfigError("--resume DIR continues the sweep in DIR: leave -o out")

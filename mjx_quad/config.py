@@ -151,7 +151,7 @@ class Config:
         unknown = sorted(set(d) - known)
         if unknown:
             raise ConfigError(f"unknown Config field(s) {unknown}; known fields: {sorted(known)}")
-        d = dict(d)
+        d = {**ADDED_FIELDS, **d}   # a config saved before a field existed ran with its old value
         for name in ("init_period", "period_bounds"):
             if name in d:
                 d[name] = tuple(d[name])

@@ -181,6 +181,8 @@ def evolve(cfg: Config, *, progress: Callable[[str], None] | None = print, mj_mo
     # warnings go to `progress`, or with progress=None to `warnings.warn`
     report = progress if progress is not None else (lambda line: warnings.warn(line, stacklevel=3))
     info = progress if progress is not None else (lambda line: None)
+    if line := identical_trials_warning(cfg):
+        report(line)
     t_start = time.perf_counter()
     retrial_mx = None if mj_model is None else mx
     with contextlib.ExitStack() as stack:
@@ -273,6 +275,16 @@ def _restore(cfg: Config, resume, store, mx, report, info) -> tuple[GAState, lis
         result_mod.write_history_csv(store.run_dir / "history.csv", r.history)
     info(f"resumed from generation {r.step} ({source.root / str(r.step)})")
     return state, ([r.history] if r.history else []), r.step
+
+
+def identical_trials_warning(cfg: Config) -> str | None:
+    """A warning when `cfg.trials > 1` trials a genome would all be the same trial (nothing
+    perturbed): the run costs that many times the compute for the score of one."""
+    if cfg.trials > 1 and not cfg.perturbed:
+        return (f"warning: trials={cfg.trials} with no perturbation (perturb_angle, "
+                "perturb_velocity and perturb_friction all 0) runs the same trial "
+                f"{cfg.trials} times; set a perturbation, or trials=1")
+    return None
 
 
 def instability_warnings(cfg: Config, history: dict, best_generation: int) -> list[str]:

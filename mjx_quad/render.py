@@ -11,6 +11,8 @@ level and the robot leans into the slope: the video is in the floor's frame.
 
 from __future__ import annotations
 
+import math
+import numbers
 import os
 from pathlib import Path
 
@@ -86,6 +88,14 @@ def render(cfg, genome, path: str | os.PathLike, engine: str = "native", fps: fl
            perturb=None) -> Path:
     """Replay `genome` for one trial of `cfg` (see `replay.replay`) and write it as a video."""
     from mjx_quad import replay as replay_lib
+    if not (isinstance(fps, numbers.Real) and math.isfinite(fps) and fps > 0):
+        raise ValueError(f"fps must be a positive number, got {fps!r}")
+    if seconds is not None and not (isinstance(seconds, numbers.Real) and math.isfinite(seconds)
+                                    and seconds >= TIMESTEP):
+        raise ValueError(f"seconds must be at least one time step ({TIMESTEP} s), or None for the "
+                         f"whole trial; got {seconds!r}")
+    if min(width, height) < 1:
+        raise ValueError(f"width and height must be positive, got {width}x{height}")
     every = max(1, int(round(1.0 / (fps * TIMESTEP))))
     traj = replay_lib.replay(cfg, genome, engine=engine, perturb=perturb)
     qpos = traj.qpos if seconds is None else traj.qpos[: int(round(seconds / TIMESTEP))]

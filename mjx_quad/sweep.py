@@ -29,6 +29,7 @@ import itertools
 import json
 import os
 import time
+import warnings
 from pathlib import Path
 from typing import Any, Callable, Sequence
 
@@ -55,6 +56,9 @@ def grid_points(grid: dict[str, Sequence[Any]] | None) -> list[dict[str, Any]]:
     bad = sorted(set(grid) - fields)
     if bad:
         raise ConfigError(f"grid field(s) {bad} are not Config fields")
+    if "seed" in grid:
+        raise ConfigError("grid.seed: seeds are not a grid axis; give them as the sweep's seeds "
+                          "(a sweep file's `seeds = N` runs seeds 0..N-1 at every point)")
     for name, values in grid.items():
         if isinstance(values, (str, bytes)) or not hasattr(values, "__len__") or len(values) == 0:
             raise ConfigError(f"grid.{name} must be a non-empty list of values, got {values!r}")
@@ -165,6 +169,8 @@ def evolve_runs(configs: Sequence[Config], progress: Callable[[str], None] | Non
         if program_key(c) != base:
             raise ValueError("runs of one program may differ only in seed and "
                              f"{list(ARRAY_FIELDS)}; got {c} vs {configs[0]}")
+    for line in dict.fromkeys(filter(None, map(evolution.identical_trials_warning, configs))):
+        (progress or warnings.warn)(line)
     devices = list(devices or jax.local_devices())
     nd = len(devices)
     mesh = Mesh(np.array(devices), ("runs",))
@@ -174,6 +180,9 @@ def evolve_runs(configs: Sequence[Config], progress: Callable[[str], None] | Non
     def prepare(group):
         return _shard(initial_states(group), sharding), _shard(stacked_params(group), sharding)
 
+    if max_runs is not None and (isinstance(max_runs, bool) or not isinstance(max_runs, int)
+                                 or max_runs < 1):
+        raise ConfigError(f"max_runs must be a positive integer or None, got {max_runs!r}")
     group = min(len(configs), max_runs or len(configs))
     group = max(nd, -(-group // nd) * nd)
     limit = _device_limit(devices[0])

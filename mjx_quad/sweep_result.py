@@ -10,7 +10,9 @@ confidence interval, as in the paper's Figure 5), saved as one directory:
 
 from __future__ import annotations
 
+import csv
 import dataclasses
+import io
 import json
 import math
 from pathlib import Path
@@ -90,17 +92,16 @@ class SweepResult:
                 "wall_s": self.wall_s}
         for i, r in enumerate(self.results):
             r.save(path / "runs" / f"{i:04d}")
-        rows = [",".join(["run", "point", "seed", *self.grid, "best_fitness", "retrial_mean",
-                          "retrial_std"])]
+        rows = [["run", "point", "seed", *self.grid, "best_fitness", "retrial_mean",
+                 "retrial_std"]]
         for i, (r, p) in enumerate(zip(self.results, self.point_of_run)):
             vals = [str(self.points[p][k]) for k in self.grid]
-            rows.append(",".join([str(i), str(p), str(r.config.seed), *vals, f"{r.best_fitness:.6g}",
-                                  f"{r.fragility['mean']:.6g}", f"{r.fragility['std']:.6g}"]))
-        (path / "summary.csv").write_text("\n".join(rows) + "\n")
+            rows.append([str(i), str(p), str(r.config.seed), *vals, f"{r.best_fitness:.6g}",
+                         f"{r.fragility['mean']:.6g}", f"{r.fragility['std']:.6g}"])
+        _write_csv(path / "summary.csv", rows)
         stats = self.point_stats()
         cols = list(stats[0]) if stats else []
-        (path / "points.csv").write_text(
-            "\n".join([",".join(cols)] + [",".join(str(s[c]) for c in cols) for s in stats]) + "\n")
+        _write_csv(path / "points.csv", [cols] + [[str(s[c]) for c in cols] for s in stats])
         (path / "sweep.json").write_text(json.dumps(meta, indent=2, default=str))
         return path
 
@@ -114,3 +115,10 @@ class SweepResult:
         return cls(name=meta["name"], base=Config.from_dict(meta["base"]), grid=meta["grid"],
                    seeds=meta["seeds"], points=meta["points"], point_of_run=meta["point_of_run"],
                    results=results, wall_s=meta.get("wall_s", 0.0))
+
+
+def _write_csv(path: Path, rows: list[list[str]]) -> None:
+    """RFC 4180 CSV: a value holding a comma (a tuple-valued grid field) is quoted."""
+    buf = io.StringIO()
+    csv.writer(buf, lineterminator="\n").writerows(rows)
+    path.write_text(buf.getvalue())

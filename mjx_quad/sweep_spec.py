@@ -54,7 +54,14 @@ def load_spec(path, tiny: bool = False) -> SweepSpec:
     grid = dict(raw.get("grid", {}))
     seeds = raw.get("seeds", 8)
     if tiny:
-        t = raw.get("tiny", {})
+        t = raw.get("tiny")
+        if not isinstance(t, dict):
+            raise ConfigError(f"{path}: --tiny needs a [tiny] table (its config, grid and seeds "
+                              "for a quick run); this file has none")
+        odd = sorted(set(t) - {"config", "grid", "seeds"})
+        if odd:
+            raise ConfigError(f"{path}: unknown key(s) {odd} in [tiny]; known: "
+                              "['config', 'grid', 'seeds']")
         overrides.update(t.get("config", {}))
         grid.update(t.get("grid", {}))
         seeds = t.get("seeds", seeds)
@@ -70,6 +77,9 @@ def load_spec(path, tiny: bool = False) -> SweepSpec:
     for k, v in grid.items():
         if k not in fields:
             raise ConfigError(f"{path}: grid.{k} is not a Config field")
+        if k == "seed":
+            raise ConfigError(f"{path}: grid.seed: seeds are not a grid axis; use `seeds = N` "
+                              "(runs seeds 0..N-1 at every point)")
         if not isinstance(v, list) or not v:
             raise ConfigError(f"{path}: grid.{k} must be a non-empty list")
     grid = {k: [tuple(x) if isinstance(x, list) else x for x in v] for k, v in grid.items()}

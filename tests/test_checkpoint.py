@@ -130,6 +130,18 @@ def test_config_diff_names_nested_fields():
     assert ckpt.config_diff(old, warp) == ["impl: absent from the checkpoint"]
 
 
+def test_a_config_saved_before_its_newer_fields_loads_as_it_ran():
+    """A checkpoint (or result) lacking fields added since loads with the values the older code
+    ran with (`config.ADDED_FIELDS`: zoom line search, unfused), so the CLI's `--resume`, which
+    rebuilds the config from the saved one, finds no difference."""
+    from mjx_quad.config import ADDED_FIELDS, Config
+    old = {k: v for k, v in ckpt.jsonable(CK.to_dict()).items() if k not in ADDED_FIELDS}
+    back = Config.from_dict(old)
+    assert {k: getattr(back, k) for k in ADDED_FIELDS} == ADDED_FIELDS
+    assert ckpt.config_diff(old, ckpt.jsonable(back.to_dict())) == []
+    assert Config.from_dict(CK.to_dict()) == CK        # a current one loads as saved
+
+
 # ---- evolve, checkpointed and resumed in this process ---------------------------------------
 
 @pytest.fixture(scope="module")

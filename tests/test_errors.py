@@ -225,6 +225,10 @@ def test_cli_bad_input_is_one_line_and_status_2(tmp_path, capsys):
     with ckpt.Checkpoints(run) as store:     # a checkpointed TINY run, without evolving it
         store.save(2, jax.device_get(evolution.init_state(TINY)), {}, TINY.to_dict())
     (tmp_path / "file").write_text("x")
+    (tmp_path / "seedgrid.toml").write_text("[grid]\nseed = [1, 2]\n")
+    (tmp_path / "notiny.toml").write_text("seeds = 2\n[grid]\nfriction = [0.2, 0.5]\n")
+    (tmp_path / "badtiny.toml").write_text("[tiny]\nseed = 2\n")
+    walker, sweep_file = "examples/walk-h100-seed3", "sweeps/friction.toml"
     (tmp_path / "res").mkdir()
     (tmp_path / "res" / "result.json").write_text("{")
     cases = [
@@ -246,6 +250,34 @@ def test_cli_bad_input_is_one_line_and_status_2(tmp_path, capsys):
         (["evolve", "-o", str(tmp_path / "file")], "not a directory"),
         (["show", str(tmp_path / "res")], "missing"),
         (["show", str(run)], "config.json is missing"),
+        (["sweep", str(tmp_path / "seedgrid.toml")], "grid.seed", "seeds = N"),
+        (["sweep", str(tmp_path / "notiny.toml"), "--tiny"], "needs a [tiny] table"),
+        (["sweep", str(tmp_path / "badtiny.toml"), "--tiny"], "unknown key(s) ['seed'] in [tiny]"),
+        (["sweep", sweep_file, "--tiny", "--max-runs", "0"], "--max-runs", "positive"),
+        (["render", walker, "--fps", "0", "-o", str(tmp_path / "w.gif")], "fps", "positive"),
+        (["render", walker, "--seconds", "-9.5", "-o", str(tmp_path / "w.gif")], "seconds"),
+        (["render", walker, "--seconds", "0", "-o", str(tmp_path / "w.gif")], "seconds"),
     ]
     for argv, *needles in cases:
         _one_line_error(capsys, argv, *needles)
+
+
+def test_identical_trials_are_flagged_and_grid_seeds_refused():
+    """trials > 1 with nothing perturbed is N copies of one trial: evolve and sweeps warn."""
+    from mjx_quad.sweep import grid_points
+    line = evolution.identical_trials_warning(dataclasses.replace(TINY, trials=3))
+    assert line and "trials=3" in line and "perturb" in line
+    assert evolution.identical_trials_warning(dataclasses.replace(
+        TINY, trials=3, perturb_angle=0.01)) is None
+    assert evolution.identical_trials_warning(TINY) is None
+    with pytest.raises(ConfigError, match="grid.seed"):
+        grid_points({"seed": [1, 2]})
+
+
+def test_csv_quotes_values_that_hold_commas(tmp_path):
+    import csv
+    from mjx_quad.sweep_result import _write_csv
+    rows = [["run", "init_period"], ["0", str((0.4, 1.2))]]
+    _write_csv(tmp_path / "s.csv", rows)
+    assert list(csv.reader(open(tmp_path / "s.csv"))) == rows
+    assert (tmp_path / "s.csv").read_text().splitlines()[0] == "run,init_period"
