@@ -163,6 +163,7 @@ def evolve_runs(configs: Sequence[Config], progress: Callable[[str], None] | Non
     checkpoint, refusing other runs or another grouping; the histories are those of the same
     runs left alone (same devices, same grouping).
     """
+    _check_max_runs(max_runs)
     configs = list(configs)
     base = program_key(configs[0])
     for c in configs:
@@ -180,9 +181,6 @@ def evolve_runs(configs: Sequence[Config], progress: Callable[[str], None] | Non
     def prepare(group):
         return _shard(initial_states(group), sharding), _shard(stacked_params(group), sharding)
 
-    if max_runs is not None and (isinstance(max_runs, bool) or not isinstance(max_runs, int)
-                                 or max_runs < 1):
-        raise ConfigError(f"max_runs must be a positive integer or None, got {max_runs!r}")
     group = min(len(configs), max_runs or len(configs))
     group = max(nd, -(-group // nd) * nd)
     limit = _device_limit(devices[0])
@@ -377,6 +375,7 @@ def sweep(cfg: Config, grid: dict[str, Sequence[Any]] | None = None, seeds: Sequ
     """
     from mjx_quad.sweep_result import SweepResult
 
+    _check_max_runs(max_runs)   # before the manifest is written, which a retry would refuse
     points = grid_points(grid)
     configs = run_configs(cfg, seeds, grid)
     point_of_run = [i for i in range(len(points)) for _ in seeds]
@@ -408,6 +407,12 @@ def sweep(cfg: Config, grid: dict[str, Sequence[Any]] | None = None, seeds: Sequ
     return SweepResult(name=name, base=cfg, grid=dict(grid or {}), seeds=list(seeds),
                        points=points, point_of_run=point_of_run, results=results,
                        wall_s=time.perf_counter() - t0)
+
+
+def _check_max_runs(max_runs) -> None:
+    if max_runs is not None and (isinstance(max_runs, bool) or not isinstance(max_runs, int)
+                                 or max_runs < 1):
+        raise ConfigError(f"max_runs must be a positive integer or None, got {max_runs!r}")
 
 
 def has_sweep_checkpoint(path: str | os.PathLike) -> bool:

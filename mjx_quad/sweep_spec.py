@@ -77,9 +77,6 @@ def load_spec(path, tiny: bool = False) -> SweepSpec:
     for k, v in grid.items():
         if k not in fields:
             raise ConfigError(f"{path}: grid.{k} is not a Config field")
-        if k == "seed":
-            raise ConfigError(f"{path}: grid.seed: seeds are not a grid axis; use `seeds = N` "
-                              "(runs seeds 0..N-1 at every point)")
         if not isinstance(v, list) or not v:
             raise ConfigError(f"{path}: grid.{k} must be a non-empty list")
     grid = {k: [tuple(x) if isinstance(x, list) else x for x in v] for k, v in grid.items()}
