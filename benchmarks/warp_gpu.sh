@@ -7,8 +7,8 @@
 # (MJX-JAX work, e.g. a baseline); `second` unpacks Warp into /tmp/site and runs the commands;
 # `again` (a later call on that machine, nothing carried) runs more commands there; `jax`, carry
 # [".whl"], installs MuJoCo and MJX alone (no Warp) and runs the commands, in one call.
-# A/B runs: `bash benchmarks/ab_tree.sh REV` packs an earlier commit into .ab/ (carry it too);
-# each stage then unpacks it at /tmp/old, with this tree's benchmarks/kernels.py, so a command
+# A/B runs: `bash benchmarks/ab_tree.sh REV [NAME]` packs a commit into .ab/NAME.tar.gz (carry .ab);
+# each stage then unpacks it at /tmp/NAME (default old), with this tree's benchmarks/kernels.py, so a command
 # can run `cd /tmp/old && python benchmarks/...` against the same machine's current figures.
 # Each command's output goes to $OUT/NN.txt (the device tool returns $OUT; at most 8 files).
 set -u
@@ -28,10 +28,11 @@ case "$stage" in
     python3 -c "import warp; print('warp', warp.__version__)" || exit 7 ;;
   *) echo "usage: $0 first|second|again|jax 'COMMANDS'"; exit 2 ;;
 esac
-if [ -f .ab/old.tar.gz ] && [ ! -d /tmp/old ]; then
-  mkdir -p /tmp/old && tar xzf .ab/old.tar.gz -C /tmp/old && cp benchmarks/kernels.py /tmp/old/benchmarks/
-  cat .ab/REV 2>/dev/null
-fi
+for t in .ab/*.tar.gz; do  # each packed tree .ab/NAME.tar.gz unpacks at /tmp/NAME
+  [ -f "$t" ] || continue; d=/tmp/$(basename "$t" .tar.gz); [ -d "$d" ] && continue
+  mkdir -p "$d" && tar xzf "$t" -C "$d" && cp benchmarks/kernels.py "$d/benchmarks/"
+done
+cat .ab/REV* 2>/dev/null
 n=0
 IFS=';' read -ra list <<< "$cmds"
 for c in "${list[@]}"; do
