@@ -21,6 +21,7 @@ import numpy as np
 
 from mjx_quad import evolution, gait, plots, replay, rollout
 from mjx_quad.config import TIMESTEP
+from mjx_quad.result import write_atomic
 
 PERIOD_FACTORS = tuple(float(f) for f in np.round(2.0 ** np.linspace(-1, 1, 9), 3))
 
@@ -101,14 +102,22 @@ def analyze(result, out_dir: str | os.PathLike, engine: str = "native",
             log=print) -> dict:
     """Write every picture of a result into `out_dir` and return (and write) the summary."""
     cfg, genome = result.config, np.asarray(result.best_genome, np.float32)
+    for e in (engine, *compare):
+        replay.check_engine(e)
+    for name, v in (("n", n), ("period_n", period_n)):
+        if isinstance(v, bool) or not isinstance(v, int) or v < 1:
+            raise ValueError(f"{name} (re-trials) must be a positive integer, got {v!r}")
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
+    # summary.json is written last and removed first: pictures beside it are of its analysis
+    (out / "summary.json").unlink(missing_ok=True)
     say = log or (lambda _: None)
     traj = replay.replay(cfg, genome, engine=engine)
     say(f"replayed the best genome on {engine}: {traj.distance:+.3f} m")
     plots.footfall(traj, out / "footfall.png")
     plots.neural_traces(traj, cfg, out / "neural_traces.png")
-    lags = {"front_left": plots.lag_stats(traj, 0), "rear_left": plots.lag_stats(traj, 2)}
+    lags = {name: plots.lag_stats(traj, cfg.symmetry, leg)
+            for name, leg in (("front_left", 0), ("rear_left", 2))}
     frag = fragility(cfg, genome, engine, n=2 * n)
     plots.fragility({k: v["distances"] for k, v in frag.items()}, out / "fragility.png",
                     recorded=_recorded_distance(result))
@@ -136,7 +145,7 @@ def analyze(result, out_dir: str | os.PathLike, engine: str = "native",
         "oscillator_genes": dict(zip(plots.OSC_GENES, genome[-3:].tolist())),
         "founder": founder_stats(result.history["best_genome"]),
     }
-    (out / "summary.json").write_text(json.dumps(summary, indent=2, default=_json))
+    write_atomic(out / "summary.json", json.dumps(summary, indent=2, default=_json))
     return summary
 
 

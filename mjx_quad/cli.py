@@ -67,6 +67,8 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--seconds", type=float, help="only the first S seconds of the trial")
     r.add_argument("--fps", type=float, default=25.0)
     r.add_argument("--size", default="320x240", help="WIDTHxHEIGHT, at most 640x480")
+    for name, parser in (("show", s), ("sweep", w), ("analyze", a), ("render", r)):
+        parser.error = lambda message, name=name: _usage_error(name, message)
     return p
 
 
@@ -237,6 +239,8 @@ def _analysis_errors(fn):
 def _analyze(args) -> int:
     from mjx_quad.analysis import analyze
     from mjx_quad.result import Result
+    if args.retrials < 1:
+        raise ValueError(f"--retrials must be a positive integer, got {args.retrials}")
     r = Result.load(args.result)
     out = Path(args.out) if args.out else Path(args.result) / "analysis"
     compare = tuple(e for e in args.compare.split(",") if e)

@@ -126,6 +126,7 @@ class Config:
 
     @property
     def num_elites(self) -> int:
+        """elite_fraction x population, rounded half to even (Python's round): 3 of 30."""
         return int(round(self.elite_fraction * self.population))
 
     @property
@@ -237,6 +238,8 @@ def _validate(c: Config) -> None:
             _fail(name, v, "a positive number")
     if round(c.trial_seconds / TIMESTEP) < 1:
         _fail("trial_seconds", c.trial_seconds, f"at least one time step ({TIMESTEP} s)")
+    if round(c.trial_seconds / TIMESTEP) >= 2**31:
+        _fail("trial_seconds", c.trial_seconds, f"under 2**31 time steps ({TIMESTEP} s each)")
     if not _is_num(c.pitch) or not PITCH_RANGE[0] <= c.pitch <= PITCH_RANGE[1]:
         _fail("pitch", c.pitch, f"a slope in [{PITCH_RANGE[0]}, {PITCH_RANGE[1]}]")
     for name in ("init_period", "period_bounds"):

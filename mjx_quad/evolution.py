@@ -341,7 +341,7 @@ def evaluate(cfg: Config, genomes, key=None, *, mj_model=None) -> np.ndarray:
     if genomes.ndim != 2 or genomes.shape[1] != cfg.genome_size:
         raise ValueError(f"genomes must have shape (batch, {cfg.genome_size}) for this config "
                          f"({cfg.num_weights} weights + 3 oscillator genes); got {genomes.shape}")
-    key = jax.random.PRNGKey(0) if key is None else jnp.asarray(key)
+    key = jax.random.PRNGKey(0) if key is None else _check_key(key)
     if mj_model is None:
         fn = _cached_score(cfg)
     else:
@@ -349,6 +349,19 @@ def evaluate(cfg: Config, genomes, key=None, *, mj_model=None) -> np.ndarray:
         fn = xla.jit(lambda phys, g, k: rollout.score(cfg, mx, phys, g, k))
     fit, _ = fn(params_from_config(cfg).physics, genomes, key)
     return np.asarray(fit)
+
+
+def _check_key(key):
+    """A raw PRNG key as `jax.random.PRNGKey` makes it (uint32 of shape (2,)), or ValueError."""
+    if key is None:
+        return None
+    if jnp.issubdtype(getattr(key, "dtype", None), jax.dtypes.prng_key):
+        key = jax.random.key_data(key)    # a typed key (jax.random.key) holds the same data
+    k = np.asarray(key)
+    if k.shape != (2,) or k.dtype != np.uint32:
+        raise ValueError(f"key must be a PRNG key as jax.random.PRNGKey(seed) makes it (uint32, "
+                         f"shape (2,)); got {k.dtype} of shape {k.shape}")
+    return jnp.asarray(k)
 
 
 # Config fields that never enter a compiled generation, score or re-trial: the loop's, the
@@ -426,12 +439,24 @@ def _precompile_retrials(cfg: Config, mx) -> threading.Thread | None:
 
 
 def _cached_retrial(cfg: Config, n: int, angle: float, mx=None):
-    return _retrial_for(_program_config(cfg), n, angle, mx)
+    if mx is None:
+        return _retrial_for(_program_config(cfg), n, angle)
+    # An mjx.Model holds arrays and cannot key an lru_cache: cache by identity, holding the model
+    # so that its id stays its own (a run's precompile and final re-trials share one program).
+    key = (_program_config(cfg), n, angle, id(mx))
+    if key not in _CUSTOM_RETRIALS:
+        while len(_CUSTOM_RETRIALS) >= 4:
+            _CUSTOM_RETRIALS.pop(next(iter(_CUSTOM_RETRIALS)))
+        _CUSTOM_RETRIALS[key] = (mx, xla.jit(retrial_fn(cfg, n, angle, mx)))
+    return _CUSTOM_RETRIALS[key][1]
+
+
+_CUSTOM_RETRIALS: dict = {}
 
 
 @functools.lru_cache(maxsize=16)
-def _retrial_for(cfg: Config, n: int, angle: float, mx=None):
-    return xla.jit(retrial_fn(cfg, n, angle, mx))
+def _retrial_for(cfg: Config, n: int, angle: float):
+    return xla.jit(retrial_fn(cfg, n, angle))
 
 
 def retrial_fn(cfg: Config, n: int, angle: float, mx=None) -> Callable:
@@ -462,6 +487,11 @@ def retrial(cfg: Config, genome, n: int | None = None, angle: float | None = Non
     velocities are perturbed by N(0, angle). Returns distances and their summary."""
     n = cfg.retrials if n is None else n
     angle = cfg.retrial_angle if angle is None else angle
-    run = _cached_retrial(cfg, n, float(angle), mx)
-    out = jax.device_get(run(*_retrial_args(cfg, genome, key)))
+    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
+        raise ValueError(f"retrial: n must be a positive integer, got {n!r}")
+    if isinstance(angle, bool) or not np.isfinite(angle) or angle < 0:
+        raise ValueError(f"retrial: angle must be a finite number >= 0, got {angle!r}")
+    genome = result_mod.check_genome(cfg, genome, "retrial genome")
+    run = _cached_retrial(cfg, int(n), float(angle), mx)
+    out = jax.device_get(run(*_retrial_args(cfg, genome, _check_key(key))))
     return summarize_distances(np.asarray(out.distance), np.asarray(out.unstable), angle)

@@ -97,6 +97,11 @@ def debounce(contacts: np.ndarray, min_steps: int, max_gap: int | None = None) -
     return c
 
 
+def _touchdowns(c: np.ndarray) -> np.ndarray:
+    """Touchdowns (False -> True) of each column of a (T, 4) bool array."""
+    return (~c[:-1] & c[1:]).sum(axis=0)
+
+
 def stride_period(contacts: np.ndarray, dt: float) -> float:
     """Stride period (s) of (T, 4) contacts: the highest peak of the legs' summed contact
     autocorrelations after it first drops below zero, within half the record; nan if none."""
@@ -134,11 +139,16 @@ def classify(contacts: np.ndarray, dt: float, skip: float = 0.25, tol: float = 0
     c = c[int(skip * len(c)):]
     n_min = round(min_contact_s / dt)
     stride = stride_period(c, dt) / dt          # records; nan if nothing is periodic
+    fine = debounce(c, n_min)
     if np.isfinite(stride):                     # chatter and stray taps, at a stride's scale
         c = debounce(c, max(n_min, int(min_stance * stride)),
                      max(n_min, int(merge_gap * stride)))
+        # ... but a leg's real swings (duty near 1) or stances (duty near 0) may be that short:
+        # where the stride-scale cleaning leaves a leg no steps the fine one saw, keep the fine.
+        lost = (_touchdowns(c) < 3) & (_touchdowns(fine) >= 3)
+        c[:, lost] = fine[:, lost]
     else:
-        c = debounce(c, n_min)
+        c = fine
     duty = c.mean(axis=0) if len(c) else np.zeros(4)
     td = [np.flatnonzero(~c[:-1, j] & c[1:, j]) + 1 for j in range(4)]
     stepping = tuple(len(t) >= 3 for t in td)

@@ -53,11 +53,7 @@ def neural_traces(traj, cfg, path=None, seconds: float = 3.0):
     fig, axes = plt.subplots(2, 1, figsize=(9, 5.5), sharex=True)
     for ax, leg in zip(axes, (0, 2)):
         ax.step(t, traj.osc[keep, leg], where="post", color="black", lw=1.2, label="oscillator")
-        if cfg.symmetry == "two_networks":
-            hip_out, knee_out = out[:, leg, 0], out[:, leg, 1]
-        else:
-            idx = np.array([0, 1, 0, 1, 2, 3, 2, 3]) if cfg.symmetry == "shared_outputs" else np.arange(8)
-            hip_out, knee_out = out[:, idx[2 * leg]], out[:, idx[2 * leg + 1]]
+        hip_out, knee_out = leg_outputs(out, cfg.symmetry, leg)
         ax.plot(t, hip_out, color="tab:blue", label="hip output")
         ax.plot(t, knee_out, color="tab:green", label="knee output")
         ax.plot(t, traj.joint_pos[keep, 2 * leg], "--", color="tab:blue", label="hip angle (rad)")
@@ -71,13 +67,22 @@ def neural_traces(traj, cfg, path=None, seconds: float = 3.0):
     return _save(fig, path)
 
 
-def lag_stats(traj, leg: int = 0) -> dict[str, float]:
+def leg_outputs(outputs, symmetry: str, leg: int):
+    """The (hip, knee) output series of `leg` from a trajectory's recorded network outputs:
+    (T, 4, 2) for two networks, (T, 8) for one net, (T, 4) when the pairs share outputs."""
+    if symmetry == "two_networks":
+        return outputs[:, leg, 0], outputs[:, leg, 1]
+    idx = (0, 1, 0, 1, 2, 3, 2, 3) if symmetry == "shared_outputs" else tuple(range(8))
+    return outputs[:, idx[2 * leg]], outputs[:, idx[2 * leg + 1]]
+
+
+def lag_stats(traj, symmetry: str, leg: int = 0) -> dict[str, float]:
     """Median delay (s) from each oscillator sign change of `leg` to the next sign change of its
     hip output and of its hip velocity (the leg reversing), over the second half of the trial."""
     half = len(traj.time) // 2
     t = traj.time[half:]
     osc = traj.osc[half:, leg]
-    out = traj.outputs[half:, leg, 0] if traj.outputs.ndim == 3 else traj.outputs[half:, 2 * leg]
+    out = leg_outputs(traj.outputs[half:], symmetry, leg)[0]
     vel = traj.joint_vel[half:, 2 * leg]
     switches = np.flatnonzero(np.diff(osc) != 0) + 1
 
@@ -171,5 +176,5 @@ def engines(groups: dict[str, np.ndarray], path=None):
     return _save(fig, path)
 
 
-__all__ = ["footfall", "neural_traces", "lag_stats", "period_experiment", "gene_drift",
+__all__ = ["footfall", "neural_traces", "leg_outputs", "lag_stats", "period_experiment", "gene_drift",
            "fitness", "fragility", "engines"]

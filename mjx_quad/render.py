@@ -68,19 +68,27 @@ def write(images: np.ndarray, path: str | os.PathLike, fps: float) -> Path:
     """Write frames as MP4 (imageio-ffmpeg) or GIF (pillow), chosen by the file's suffix."""
     import imageio.v3 as iio
     path = Path(path)
+    suffix = _video_suffix(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.stem + ".tmp" + suffix)   # renamed into place when whole
+    try:
+        if suffix == ".gif":
+            iio.imwrite(tmp, images, extension=".gif", duration=1000.0 / fps, loop=0)
+        else:
+            iio.imwrite(tmp, images, extension=".mp4", fps=fps, codec="libx264",
+                        macro_block_size=8)
+        os.replace(tmp, path)
+    except (OSError, ValueError, RuntimeError) as e:
+        tmp.unlink(missing_ok=True)
+        raise RenderError(f"cannot write {path}: {e}") from None
+    return path
+
+
+def _video_suffix(path: Path) -> str:
     suffix = path.suffix.lower()
     if suffix not in (".mp4", ".gif"):
         raise RenderError(f"video path {path} must end in .mp4 or .gif")
-    path.parent.mkdir(parents=True, exist_ok=True)
-    try:
-        if suffix == ".gif":
-            iio.imwrite(path, images, extension=".gif", duration=1000.0 / fps, loop=0)
-        else:
-            iio.imwrite(path, images, extension=".mp4", fps=fps, codec="libx264",
-                        macro_block_size=8)
-    except (OSError, ValueError, RuntimeError) as e:
-        raise RenderError(f"cannot write {path}: {e}") from None
-    return path
+    return suffix
 
 
 def render(cfg, genome, path: str | os.PathLike, engine: str = "native", fps: float = 25.0,
@@ -96,6 +104,8 @@ def render(cfg, genome, path: str | os.PathLike, engine: str = "native", fps: fl
                          f"whole trial; got {seconds!r}")
     if min(width, height) < 1:
         raise ValueError(f"width and height must be positive, got {width}x{height}")
+    _video_suffix(Path(path))                     # before the replay, not after it
+    replay_lib.check_engine(engine)
     every = max(1, int(round(1.0 / (fps * TIMESTEP))))
     traj = replay_lib.replay(cfg, genome, engine=engine, perturb=perturb)
     qpos = traj.qpos if seconds is None else traj.qpos[: int(round(seconds / TIMESTEP))]

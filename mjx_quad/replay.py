@@ -116,7 +116,7 @@ def replay(cfg, genome, engine: str = "native", perturb: rollout.Perturbation | 
     `perturb` (see `single_perturbation`) offsets the start joint angles and velocities and
     scales the floor friction; `physics` overrides the config's friction, pitch and strength.
     """
-    _check_engine(engine)
+    check_engine(engine)
     genome = _check_genome(cfg, genome)[None]
     phys = body.physics_from_config(cfg) if physics is None else physics
     pert = _batched(perturb, 1)
@@ -134,7 +134,7 @@ def distances(cfg, genome, pert: rollout.Perturbation, engine: str = "native",
               physics: body.Physics | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Distance (K,) and unstable flag (K,) of `genome` on K trials perturbed by `pert`
     (fields with a leading (K,) axis, as from `rollout.sample_perturbation`)."""
-    _check_engine(engine)
+    check_engine(engine)
     genome = _check_genome(cfg, genome)
     phys = body.physics_from_config(cfg) if physics is None else physics
     k = np.asarray(pert.friction_scale).reshape(-1).shape[0]
@@ -150,7 +150,8 @@ def distances(cfg, genome, pert: rollout.Perturbation, engine: str = "native",
     return np.where(bad, 0.0, q[:, 0] - x0), bad
 
 
-def _check_engine(engine: str) -> None:
+def check_engine(engine: str) -> None:
+    """ValueError unless `engine` is one of `ENGINES`."""
     if engine not in ENGINES:
         raise ValueError(f"engine={engine!r} is invalid: one of {ENGINES}")
 

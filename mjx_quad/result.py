@@ -57,6 +57,8 @@ class Result:
         arrays.update({f"history/{k}": v for k, v in self.history.items()})
         with open(path / "arrays.npz.tmp", "wb") as f:
             np.savez(f, **arrays)
+            f.flush()
+            os.fsync(f.fileno())
         _write_text(path / "config.json.tmp", json.dumps(self.config.to_dict(), indent=2))
         _write_text(path / "result.json.tmp", json.dumps(scalars, indent=2))
         (path / "result.json").unlink(missing_ok=True)
@@ -133,8 +135,15 @@ def write_history_csv(path: Path, history: dict[str, np.ndarray]) -> None:
     lines = ["generation," + ",".join(cols)]
     for i in range(n):
         lines.append(f"{i}," + ",".join(f"{float(history[c][i]):.6g}" for c in cols))
+    write_atomic(path, "\n".join(lines) + "\n")
+
+
+def write_atomic(path: Path, text: str) -> None:
+    """Write `text` to a temporary name beside `path`, then rename it into place: a crash leaves
+    the old file or the new one, never a torn one."""
+    path = Path(path)
     tmp = path.with_name(path.name + ".tmp")
-    _write_text(tmp, "\n".join(lines) + "\n")
+    _write_text(tmp, text)
     os.replace(tmp, path)
 
 

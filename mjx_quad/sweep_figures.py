@@ -52,7 +52,7 @@ def curves_figure(sr: SweepResult, path) -> Path:
         stats = [mean_ci95(curves[:, g]) for g in range(curves.shape[1])]
         m = np.array([s[0] for s in stats])
         ci = np.array([s[1] for s in stats])
-        gens = np.arange(1, len(m) + 1)
+        gens = np.arange(len(m))   # generation 0 first, as history.csv counts
         ax.plot(gens, m, label=sr.point_label(p))
         ax.fill_between(gens, m - ci, m + ci, alpha=0.2)
     ax.set_xlabel("generation")

@@ -21,9 +21,9 @@ from typing import Any
 import numpy as np
 
 from mjx_quad.config import Config
-from mjx_quad.result import Result, ResultError
+from mjx_quad.result import Result, ResultError, write_atomic
 
-# two-sided 95% Student t quantiles t_{0.975, df} for df = 1..30; above 30 the normal 1.96
+# two-sided 95% Student t quantiles t_{0.975, df} for df = 1..30 (above: `_t975`'s expansion)
 _T975 = [12.706, 4.303, 3.182, 2.776, 2.571, 2.447, 2.365, 2.306, 2.262, 2.228, 2.201, 2.179,
          2.160, 2.145, 2.131, 2.120, 2.110, 2.101, 2.093, 2.086, 2.080, 2.074, 2.069, 2.064,
          2.060, 2.056, 2.052, 2.048, 2.045, 2.042]
@@ -38,8 +38,17 @@ def mean_ci95(x) -> tuple[float, float]:
     n = len(x)
     if n < 2:
         return float(x.mean()) if n else math.nan, 0.0
-    t = _T975[n - 2] if n - 1 <= 30 else 1.96
-    return float(x.mean()), float(t * x.std(ddof=1) / math.sqrt(n))
+    return float(x.mean()), float(_t975(n - 1) * x.std(ddof=1) / math.sqrt(n))
+
+
+def _t975(df: int) -> float:
+    """t_{0.975, df}: the table to df 30, then the Cornish-Fisher expansion about the normal
+    quantile (within 1e-4 above df 30: 2.0395 at 31, 2.0086 at 50, 1.9840 at 100)."""
+    if df <= 30:
+        return _T975[df - 1]
+    z = 1.959964
+    return (z + (z**3 + z) / (4 * df) + (5 * z**5 + 16 * z**3 + 3 * z) / (96 * df**2)
+            + (3 * z**7 + 19 * z**5 + 17 * z**3 - 15 * z) / (384 * df**3))
 
 
 def plateau_generation(best_so_far: np.ndarray, fraction: float = 0.95) -> int:
@@ -102,7 +111,7 @@ class SweepResult:
         stats = self.point_stats()
         cols = list(stats[0]) if stats else []
         _write_csv(path / "points.csv", [cols] + [[str(s[c]) for c in cols] for s in stats])
-        (path / "sweep.json").write_text(json.dumps(meta, indent=2, default=str))
+        write_atomic(path / "sweep.json", json.dumps(meta, indent=2, default=str))
         return path
 
     @classmethod
@@ -110,8 +119,12 @@ class SweepResult:
         path = Path(path)
         if not (path / "sweep.json").is_file():
             raise ResultError(f"{path} is not a sweep directory: sweep.json is missing")
-        meta = json.loads((path / "sweep.json").read_text())
-        results = [Result.load(path / "runs" / f"{i:04d}") for i in range(len(meta["point_of_run"]))]
+        try:
+            meta = json.loads((path / "sweep.json").read_text())
+            n_runs = len(meta["point_of_run"])
+        except (ValueError, KeyError, TypeError) as e:
+            raise ResultError(f"cannot read sweep {path}: sweep.json: {e}") from None
+        results = [Result.load(path / "runs" / f"{i:04d}") for i in range(n_runs)]
         return cls(name=meta["name"], base=Config.from_dict(meta["base"]), grid=meta["grid"],
                    seeds=meta["seeds"], points=meta["points"], point_of_run=meta["point_of_run"],
                    results=results, wall_s=meta.get("wall_s", 0.0))
@@ -121,4 +134,4 @@ def _write_csv(path: Path, rows: list[list[str]]) -> None:
     """RFC 4180 CSV: a value holding a comma (a tuple-valued grid field) is quoted."""
     buf = io.StringIO()
     csv.writer(buf, lineterminator="\n").writerows(rows)
-    path.write_text(buf.getvalue())
+    write_atomic(path, buf.getvalue())

@@ -74,3 +74,16 @@ def test_notebook_runs_on_a_tiny_result(saved):
     text, images = run_notebook("analysis.ipynb", env, saved)
     assert "gait" in text and "period x 2.000" in text
     assert images == 7      # six pictures and the engine comparison
+
+
+@pytest.mark.parametrize("symmetry,rear_hip", [("shared_outputs", 2), ("single", 4)])
+def test_lags_read_the_rear_legs_own_output_column(symmetry, rear_hip):
+    from mjx_quad import Config, plots
+    cfg = Config(symmetry=symmetry, trial_seconds=0.5)
+    g = np.random.default_rng(0).normal(size=cfg.genome_size).astype(np.float32)
+    traj = replay(cfg, g, engine="native")
+    hip, knee = plots.leg_outputs(traj.outputs, symmetry, 2)
+    np.testing.assert_array_equal(hip, traj.outputs[:, rear_hip])
+    np.testing.assert_array_equal(knee, traj.outputs[:, rear_hip + 1])
+    lags = plots.lag_stats(traj, symmetry, 2)   # was an IndexError for shared outputs
+    assert set(lags) == {"output_lag_s", "hip_reversal_lag_s"}

@@ -257,9 +257,17 @@ def test_cli_bad_input_is_one_line_and_status_2(tmp_path, capsys):
         (["render", walker, "--fps", "0", "-o", str(tmp_path / "w.gif")], "fps", "positive"),
         (["render", walker, "--seconds", "-9.5", "-o", str(tmp_path / "w.gif")], "seconds"),
         (["render", walker, "--seconds", "0", "-o", str(tmp_path / "w.gif")], "seconds"),
+        (["render", walker, "-o", str(tmp_path / "w.avi")], ".mp4 or .gif"),   # before the replay
+        (["render", walker, "--fps", "x"], "mjx-quad render: error", "--fps"),
+        (["analyze", walker, "--retrials", "abc"], "mjx-quad analyze: error", "--retrials"),
+        (["analyze", walker, "--retrials", "0", "-o", str(tmp_path / "an")], "--retrials"),
+        (["analyze", walker, "--compare", "native,MJX", "-o", str(tmp_path / "an")], "'MJX'"),
+        (["sweep"], "mjx-quad sweep: error", "spec"),
+        (["show"], "mjx-quad show: error", "result"),
     ]
     for argv, *needles in cases:
         _one_line_error(capsys, argv, *needles)
+    assert not (tmp_path / "an").exists() and not (tmp_path / "w.avi").exists()
 
 
 def test_identical_trials_are_flagged_and_grid_seeds_refused():
@@ -272,6 +280,22 @@ def test_identical_trials_are_flagged_and_grid_seeds_refused():
     assert evolution.identical_trials_warning(TINY) is None
     with pytest.raises(ConfigError, match="grid.seed"):
         grid_points({"seed": [1, 2]})
+
+
+def test_a_torn_sweep_json_is_a_result_error(tmp_path):
+    from mjx_quad.sweep_result import SweepResult
+    (tmp_path / "sweep.json").write_text('{"name": "t", "base": {')
+    with pytest.raises(ResultError, match="cannot read sweep"):
+        SweepResult.load(tmp_path)
+
+
+def test_confidence_intervals_use_student_t_past_30_samples():
+    from mjx_quad.sweep_result import mean_ci95
+    x = np.arange(32.0)
+    t31 = 2.0395134                       # scipy.stats.t.ppf(0.975, 31)
+    assert mean_ci95(x)[1] == pytest.approx(t31 * x.std(ddof=1) / math.sqrt(32), rel=1e-5)
+    x = np.arange(5.0)
+    assert mean_ci95(x)[1] == pytest.approx(2.776 * x.std(ddof=1) / math.sqrt(5), rel=1e-6)
 
 
 def test_csv_quotes_values_that_hold_commas(tmp_path):

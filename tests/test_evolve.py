@@ -6,7 +6,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from mjx_quad import Config, Result, ResultError, evaluate, evolve, xla
+from mjx_quad import Config, Result, ResultError, body, evaluate, evolve, xla
 import mjx_quad.evolution as evolve_mod
 
 from conftest import TINY, TINY_TRIALS
@@ -33,6 +33,29 @@ def test_same_seed_same_history(tiny_result, monkeypatch):
         np.testing.assert_array_equal(again.history[k], v, err_msg=k)
     np.testing.assert_array_equal(again.best_genome, tiny_result.best_genome)
     assert again.fragility == tiny_result.fragility
+
+
+def test_own_model_runs_like_the_default_one(tiny_result, monkeypatch):
+    """`evolve(mj_model=...)` with the packaged body gives the default run's result (its re-trials'
+    program, keyed by the model, was an unhashable lru_cache key), also precompiled as on a GPU."""
+    monkeypatch.setattr(evolve_mod, "_host_idle_while_running", lambda: True)
+    own = evolve(TINY, progress=None, mj_model=body.load_mj_model())
+    np.testing.assert_array_equal(own.history["best"], tiny_result.history["best"])
+    assert own.fragility == tiny_result.fragility
+
+
+def test_retrial_and_evaluate_check_their_arguments():
+    g = np.zeros(TINY.genome_size, np.float32)
+    for kw, msg in ((dict(n=0), "n must be"), (dict(angle=-0.1), "angle must"),
+                    (dict(key=5), "PRNG key")):
+        with pytest.raises(ValueError, match=msg):
+            evolve_mod.retrial(TINY, g, **kw)
+    with pytest.raises(ResultError, match="does not fit"):
+        evolve_mod.retrial(TINY, g[:10])
+    with pytest.raises(ValueError, match="PRNG key"):
+        evaluate(TINY, g[None], key=np.zeros(2, np.int32))
+    with pytest.raises(ValueError, match="2\\*\\*31"):
+        Config(trial_seconds=2e7)
 
 
 def test_precompile_serves_the_later_call(caplog):

@@ -19,6 +19,16 @@ def test_canonical_patterns(name, duty):
     assert g.regularity > 0.99
 
 
+@pytest.mark.parametrize("name,duty", [("walk", 0.92), ("trot", 0.9), ("pace", 0.9),
+                                       ("bound", 0.08), ("gallop", 0.08)])
+def test_extreme_duty_factors(name, duty):
+    """Swings (or stances) shorter than the stride-scale cleaning's gap are still steps: at duty
+    0.9 these were 'stand', at 0.08 'none'."""
+    g = classify(synthetic_contacts(PATTERNS[name], duty=duty, period=0.6), DT)
+    assert g.name == name, g.describe()
+    np.testing.assert_allclose(g.duty, duty, atol=0.02)
+
+
 def test_amble_is_a_four_beat_walk_with_short_stance():
     c = synthetic_contacts(PATTERNS["walk"], duty=0.4, period=0.5)
     assert classify(c, DT).name == "amble"
