@@ -69,30 +69,44 @@ def _hessian(mass, jac, weight):
                                       precision=jax.lax.Precision.HIGHEST)
 
 
+def _column(a, k):
+    """a[:, k] of a register matrix."""
+    col = jax.lax.broadcasted_iota(jnp.int32, a.shape, 1)
+    return jnp.sum(jnp.where(col == k, a, 0.0), axis=1)
+
+
 def _cho_solve(a, g, n: int):
     """x with a x = g for an SPD register matrix `a` whose first `n` rows are the dofs:
-    a right-looking Cholesky a = L L' over its lower triangle, then L z = g and L' x = z."""
+    a right-looking Cholesky a = L L' over its lower triangle, then L z = g and L' x = z. Each
+    of the three passes is a loop over the dofs, not unrolled, so Triton compiles it once."""
     rows = a.shape[0]
     col = jax.lax.broadcasted_iota(jnp.int32, (rows, rows), 1)
     idx = _iota(rows)
-    lcols, diag = [], []
-    for k in range(n):
-        ck = jnp.sum(jnp.where(col == k, a, 0.0), axis=1)
+
+    def factor(k, carry):
+        a, low, diag = carry
+        ck = _column(a, k)
         dk = jnp.sqrt(_pick(ck, k))
         lk = jnp.where(idx >= k, ck / dk, 0.0)
-        a = a - lk[:, None] * lk[None, :]
-        lcols.append(lk)
-        diag.append(dk)
-    y, z = g, jnp.zeros((rows,), jnp.float32)
-    for k in range(n):
-        zk = _pick(y, k) / diag[k]
-        z = jnp.where(idx == k, zk, z)
-        y = y - lcols[k] * zk
-    x = jnp.zeros((rows,), jnp.float32)
-    for k in reversed(range(n)):
-        xk = (_pick(z, k) - jnp.sum(lcols[k] * x)) / diag[k]
-        x = jnp.where(idx == k, xk, x)
-    return x
+        return (a - lk[:, None] * lk[None, :], jnp.where(col == k, lk[:, None], low),
+                jnp.where(idx == k, dk, diag))
+
+    zero = jnp.zeros((rows,), jnp.float32)
+    _, low, diag = jax.lax.fori_loop(0, n, factor, (a, jnp.zeros_like(a), zero + 1.0))
+
+    def forward(k, carry):
+        y, z = carry
+        zk = _pick(y, k) / _pick(diag, k)
+        return y - _column(low, k) * zk, jnp.where(idx == k, zk, z)
+
+    _, z = jax.lax.fori_loop(0, n, forward, (g, zero))
+
+    def backward(j, x):
+        k = n - 1 - j
+        xk = (_pick(z, k) - jnp.sum(_column(low, k) * x)) / _pick(diag, k)
+        return jnp.where(idx == k, xk, x)
+
+    return jax.lax.fori_loop(0, n, backward, zero)
 
 
 def _solve_kernel(n, m_ref, j_ref, w_ref, g_ref, x_ref):
@@ -202,10 +216,10 @@ def _solver_kernel(n, always_rows, iterations, warm, m_ref, j_ref, d_ref, aref_r
         qacc = jnp.where(cost_of(qacc_warm) < cost_of(qacc_smooth), qacc_warm, qacc_smooth)
     ma, jaref = mul_m(qacc), mul_j(qacc) - aref
     active, force, qfrc, cost = constraint(qacc, ma, jaref)
-    prev_cost = jnp.float32(jnp.inf)
     grad, mgrad = gradient(ma, qfrc, active)
-    search = -mgrad
-    for _ in range(iterations):
+
+    def iteration(_, carry):
+        prev_cost, qacc, ma, jaref, force, qfrc, cost, grad, search = carry
         # MJX's loop condition; once false it stays false, so the trip count needs no check
         go = ~(((prev_cost - cost) / trace < tol)
                | (jnp.sqrt(jnp.sum(grad * grad)) / trace < tol)) if iterations > 1 else True
@@ -216,11 +230,11 @@ def _solver_kernel(n, always_rows, iterations, warm, m_ref, j_ref, d_ref, aref_r
         q2, ma2, jaref2 = qacc + alpha * search, ma + alpha * mv, jaref + alpha * jv
         active2, force2, qfrc2, cost2 = constraint(q2, ma2, jaref2)
         grad2, mgrad2 = gradient(ma2, qfrc2, active2)
-        keep = lambda new, old: jnp.where(go, new, old)
-        prev_cost = keep(cost, prev_cost)
-        qacc, ma, jaref = keep(q2, qacc), keep(ma2, ma), keep(jaref2, jaref)
-        force, qfrc, cost = keep(force2, force), keep(qfrc2, qfrc), keep(cost2, cost)
-        grad, search = keep(grad2, grad), keep(-mgrad2, search)
+        new = (cost, q2, ma2, jaref2, force2, qfrc2, cost2, grad2, -mgrad2)
+        return tuple(jnp.where(go, a, b) for a, b in zip(new, carry))
+
+    carry = (jnp.float32(jnp.inf), qacc, ma, jaref, force, qfrc, cost, grad, -mgrad)
+    _, qacc, _, _, force, qfrc, _, _, _ = jax.lax.fori_loop(0, iterations, iteration, carry)
     qacc_ref[...] = qacc
     force_ref[...] = force
     qfrc_ref[...] = qfrc
