@@ -77,29 +77,24 @@ def _column(a, k):
 
 def _cho_solve(a, g, n: int):
     """x with a x = g for an SPD register matrix `a` whose first `n` rows are the dofs:
-    a right-looking Cholesky a = L L' over its lower triangle, then L z = g and L' x = z. Each
-    of the three passes is a loop over the dofs, not unrolled, so Triton compiles it once."""
+    a right-looking Cholesky a = L L' over its lower triangle with L z = g solved alongside,
+    then L' x = z. Loops over the dofs, not unrolled, so that Triton compiles each body once."""
     rows = a.shape[0]
     col = jax.lax.broadcasted_iota(jnp.int32, (rows, rows), 1)
     idx = _iota(rows)
 
     def factor(k, carry):
-        a, low, diag = carry
+        a, low, diag, y, z = carry
         ck = _column(a, k)
         dk = jnp.sqrt(_pick(ck, k))
         lk = jnp.where(idx >= k, ck / dk, 0.0)
+        zk = _pick(y, k) / dk
         return (a - lk[:, None] * lk[None, :], jnp.where(col == k, lk[:, None], low),
-                jnp.where(idx == k, dk, diag))
+                jnp.where(idx == k, dk, diag), y - lk * zk, jnp.where(idx == k, zk, z))
 
     zero = jnp.zeros((rows,), jnp.float32)
-    _, low, diag = jax.lax.fori_loop(0, n, factor, (a, jnp.zeros_like(a), zero + 1.0))
-
-    def forward(k, carry):
-        y, z = carry
-        zk = _pick(y, k) / _pick(diag, k)
-        return y - _column(low, k) * zk, jnp.where(idx == k, zk, z)
-
-    _, z = jax.lax.fori_loop(0, n, forward, (g, zero))
+    _, low, diag, _, z = jax.lax.fori_loop(0, n, factor,
+                                           (a, jnp.zeros_like(a), zero + 1.0, g, zero))
 
     def backward(j, x):
         k = n - 1 - j
