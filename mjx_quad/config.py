@@ -77,7 +77,7 @@ class Config:
     fused_newton: bool | str | None = None  # the Newton solver as one GPU kernel a robot
                                          # (mjx_quad.newton; MJX-JAX only; with the zoom search,
                                          # or "gradient", only its linear solves); None: on a
-                                         # GPU at up to 256 robots a program (1.41x at 30)
+                                         # GPU at up to 2,048 robots a program (1.47x at 30)
     impl: str = "jax"                    # MJX physics: "jax" (MJX-JAX) or "warp" (MJX-Warp,
                                          # needs the `warp-lang` package; NVIDIA GPUs or CPU)
     # loop

@@ -223,9 +223,10 @@ def _why_not_fused(m) -> str | None:
 
 
 # The most robots stepped together for which `fused_newton=None` fuses. One program a robot is
-# fast while all of them run at once: 1.41x at 30 robots, 0.52x at 16,384 (H100, session 10).
-# The crossover is not measured; 256 is two programs on each of an H100's 132 SMs, by estimate.
-FUSED_MAX_ROBOTS = 256
+# fast while all of them run at once. Rollout, fused against unfused (H200, session 13): 1.47x at
+# 30 robots, 1.38x at 240, 1.09x at 1,024, 1.04x at 2,048, 0.99x at 4,096; 0.52x at 16,384
+# (H100, session 10).
+FUSED_MAX_ROBOTS = 2048
 
 
 def fused_newton_for(m, fused: bool | str | None, robots: int = 1) -> bool | str:
