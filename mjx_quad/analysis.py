@@ -13,6 +13,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import numbers
 import os
 from pathlib import Path
 
@@ -105,7 +106,7 @@ def analyze(result, out_dir: str | os.PathLike, engine: str = "native",
     for e in (engine, *compare):
         replay.check_engine(e)
     for name, v in (("n", n), ("period_n", period_n)):
-        if isinstance(v, bool) or not isinstance(v, int) or v < 1:
+        if isinstance(v, bool) or not isinstance(v, numbers.Integral) or v < 1:
             raise ValueError(f"{name} (re-trials) must be a positive integer, got {v!r}")
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)

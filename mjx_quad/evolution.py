@@ -14,6 +14,7 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import functools
+import numbers
 import os
 import threading
 import time
@@ -487,9 +488,10 @@ def retrial(cfg: Config, genome, n: int | None = None, angle: float | None = Non
     velocities are perturbed by N(0, angle). Returns distances and their summary."""
     n = cfg.retrials if n is None else n
     angle = cfg.retrial_angle if angle is None else angle
-    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
+    if isinstance(n, bool) or not isinstance(n, numbers.Integral) or n < 1:
         raise ValueError(f"retrial: n must be a positive integer, got {n!r}")
-    if isinstance(angle, bool) or not np.isfinite(angle) or angle < 0:
+    if isinstance(angle, bool) or not isinstance(angle, numbers.Real) or not np.isfinite(angle) \
+            or angle < 0:
         raise ValueError(f"retrial: angle must be a finite number >= 0, got {angle!r}")
     genome = result_mod.check_genome(cfg, genome, "retrial genome")
     run = _cached_retrial(cfg, int(n), float(angle), mx)

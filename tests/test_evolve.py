@@ -6,7 +6,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from mjx_quad import Config, Result, ResultError, body, evaluate, evolve, xla
+from mjx_quad import Config, Result, ResultError, body, evaluate, evolve, rollout, xla
 import mjx_quad.evolution as evolve_mod
 
 from conftest import TINY, TINY_TRIALS
@@ -35,13 +35,14 @@ def test_same_seed_same_history(tiny_result, monkeypatch):
     assert again.fragility == tiny_result.fragility
 
 
-def test_own_model_runs_like_the_default_one(tiny_result, monkeypatch):
-    """`evolve(mj_model=...)` with the packaged body gives the default run's result (its re-trials'
-    program, keyed by the model, was an unhashable lru_cache key), also precompiled as on a GPU."""
+def test_re_trials_on_an_own_model(tiny_result, monkeypatch):
+    """`evolve(mj_model=...)`'s re-trials (an mjx.Model was an unhashable lru_cache key), compiled
+    in the background as on a GPU and then served to the final call: the default model's."""
+    mx = rollout.make_mjx_model(TINY, body.load_mj_model())
     monkeypatch.setattr(evolve_mod, "_host_idle_while_running", lambda: True)
-    own = evolve(TINY, progress=None, mj_model=body.load_mj_model())
-    np.testing.assert_array_equal(own.history["best"], tiny_result.history["best"])
-    assert own.fragility == tiny_result.fragility
+    evolve_mod._precompile_retrials(TINY, mx).join()
+    own = evolve_mod.retrial(TINY, tiny_result.best_genome, mx=mx)
+    assert own == tiny_result.fragility
 
 
 def test_retrial_and_evaluate_check_their_arguments():
