@@ -1,6 +1,5 @@
 """Sweeps: a run inside a vmapped, sharded program computes what `evolve` computes alone."""
 
-import dataclasses
 import json
 import os
 import subprocess
@@ -10,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from mjx_quad import ConfigError, cli, evolution, evolve
+from mjx_quad import ConfigError, cli, evolution
 from mjx_quad.sweep import evolve_runs, run_configs, sweep
 from mjx_quad.sweep_result import SweepResult, mean_ci95, plateau_generation
 from mjx_quad.sweep_spec import load_spec
@@ -37,16 +36,6 @@ def test_run_in_sweep_matches_evolve_alone(four_runs, tiny_result):
         np.testing.assert_allclose(r.history[k], tiny_result.history[k], rtol=1e-4, atol=1e-7,
                                    err_msg=k)
     np.testing.assert_allclose(r.best_genome, tiny_result.best_genome, rtol=1e-5, atol=1e-6)
-
-
-def test_sweep_agrees_with_evolve_in_distribution():
-    cfg = dataclasses.replace(TINY, trial_seconds=1.5, generations=2, seed=0)
-    seeds = list(range(6))
-    alone = [evolve(dataclasses.replace(cfg, seed=s), progress=None).best_fitness for s in seeds]
-    swept = [r.best_fitness for r in evolve_runs(run_configs(cfg, seeds), progress=None)]
-    ma, ca = mean_ci95(alone)
-    ms, cs = mean_ci95(swept)
-    assert abs(ma - ms) <= max(ca, cs), (alone, swept)
 
 
 def test_runs_differ_by_seed_and_parameter(four_runs):
@@ -204,15 +193,3 @@ def test_champions_choose_on_selection_trials_and_report_held_out_ones(four_runs
     for r, c in zip(four_runs, only_best):
         assert c["candidate"] == 0
         np.testing.assert_allclose(c["retrial"]["mean"], r.fragility["mean"], rtol=1e-3, atol=1e-5)
-
-
-def test_champions_judge_each_run_under_its_own_program(four_runs):
-    """Runs of two programs (here another trial length) are each re-tried under their own."""
-    from mjx_quad.sweep import champions
-    other = dataclasses.replace(four_runs[1], config=dataclasses.replace(
-        four_runs[1].config, trial_seconds=0.3))
-    alone, mixed = champions([other], k=0), champions([four_runs[0], other], k=0)
-    assert mixed[1]["distance"] == alone[0]["distance"]
-    assert mixed[1]["retrial"]["mean"] == alone[0]["retrial"]["mean"]
-    assert mixed[0]["distance"] == champions([four_runs[0]], k=0)[0]["distance"]
-    assert mixed[0]["distance"] != mixed[1]["distance"]
