@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Pack the code of an earlier commit into .ab/ (git-ignored locally) for A/B runs on the GPU
-# machine: carry ".ab" and `benchmarks/warp_gpu.sh` unpacks it at /tmp/old.
+# machine: carry ".ab" and `benchmarks/warp_gpu.sh` unpacks it at /tmp/NAME (default old).
 # Usage, from the project root:  bash benchmarks/ab_tree.sh REV [NAME]   (NAME: old; unpacked at /tmp/NAME)
 set -euo pipefail
 rev=${1:?a commit}; name=${2:-old}

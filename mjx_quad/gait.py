@@ -97,9 +97,12 @@ def debounce(contacts: np.ndarray, min_steps: int, max_gap: int | None = None) -
     return c
 
 
-def _touchdowns(c: np.ndarray) -> np.ndarray:
-    """Touchdowns (False -> True) of each column of a (T, 4) bool array."""
-    return (~c[:-1] & c[1:]).sum(axis=0)
+MIN_TOUCHDOWNS = 3   # a leg steps if it touches down at least this often in the record
+
+
+def _touchdowns(c: np.ndarray) -> list[np.ndarray]:
+    """Record indices of each leg's touchdowns (False -> True) in (T, 4) bool contacts."""
+    return [np.flatnonzero(~c[:-1, j] & c[1:, j]) + 1 for j in range(c.shape[1])]
 
 
 def stride_period(contacts: np.ndarray, dt: float) -> float:
@@ -145,13 +148,14 @@ def classify(contacts: np.ndarray, dt: float, skip: float = 0.25, tol: float = 0
                      max(n_min, int(merge_gap * stride)))
         # ... but a leg's real swings (duty near 1) or stances (duty near 0) may be that short:
         # where the stride-scale cleaning leaves a leg no steps the fine one saw, keep the fine.
-        lost = (_touchdowns(c) < 3) & (_touchdowns(fine) >= 3)
+        lost = [len(a) < MIN_TOUCHDOWNS <= len(b)
+                for a, b in zip(_touchdowns(c), _touchdowns(fine))]
         c[:, lost] = fine[:, lost]
     else:
         c = fine
     duty = c.mean(axis=0) if len(c) else np.zeros(4)
-    td = [np.flatnonzero(~c[:-1, j] & c[1:, j]) + 1 for j in range(4)]
-    stepping = tuple(len(t) >= 3 for t in td)
+    td = _touchdowns(c)
+    stepping = tuple(len(t) >= MIN_TOUCHDOWNS for t in td)
     nan4 = np.full(4, np.nan)
 
     def gait(name, period=np.nan, phase=nan4, regularity=np.nan):
@@ -160,7 +164,7 @@ def classify(contacts: np.ndarray, dt: float, skip: float = 0.25, tol: float = 0
 
     if not any(stepping):
         return gait("stand" if duty.mean() >= 0.5 else "none")
-    intervals = [np.diff(t) * dt for t in td if len(t) >= 3]
+    intervals = [np.diff(t) * dt for t in td if len(t) >= MIN_TOUCHDOWNS]
     leg_period = np.array([np.median(iv) for iv in intervals])
     period = float(np.median(leg_period))
     if not all(stepping):

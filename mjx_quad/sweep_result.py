@@ -121,13 +121,13 @@ class SweepResult:
             raise ResultError(f"{path} is not a sweep directory: sweep.json is missing")
         try:
             meta = json.loads((path / "sweep.json").read_text())
-            n_runs = len(meta["point_of_run"])
-        except (ValueError, KeyError, TypeError) as e:
+            fields = {k: meta[k] for k in ("name", "grid", "seeds", "points", "point_of_run")}
+            fields.update(base=Config.from_dict(meta["base"]), wall_s=meta.get("wall_s", 0.0))
+            n_runs = len(fields["point_of_run"])
+        except (ValueError, KeyError, TypeError, AttributeError) as e:
             raise ResultError(f"cannot read sweep {path}: sweep.json: {e}") from None
         results = [Result.load(path / "runs" / f"{i:04d}") for i in range(n_runs)]
-        return cls(name=meta["name"], base=Config.from_dict(meta["base"]), grid=meta["grid"],
-                   seeds=meta["seeds"], points=meta["points"], point_of_run=meta["point_of_run"],
-                   results=results, wall_s=meta.get("wall_s", 0.0))
+        return cls(results=results, **fields)
 
 
 def _write_csv(path: Path, rows: list[list[str]]) -> None:
