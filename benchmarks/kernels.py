@@ -86,6 +86,7 @@ def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--batch", type=int, default=30)
     ap.add_argument("--set", action="append", default=[], help="Config field=value")
+    ap.add_argument("--dump", help="also write each program's optimised HLO into this folder")
     a = ap.parse_args()
     cfg = dataclasses.replace(Config(**parse_assignments(a.set)), trial_seconds=STEPS * TIMESTEP)
     mx = rollout.make_mjx_model(cfg)
@@ -124,7 +125,11 @@ def main():
     except ImportError:   # an older tree (A/B runs)
         pass
     for label, fn, arg in programs:
-        comps, body_name = step_loop(fn.lower(arg).compile().as_text())
+        hlo = fn.lower(arg).compile().as_text()
+        if a.dump:
+            Path(a.dump).mkdir(parents=True, exist_ok=True)
+            (Path(a.dump) / (re.sub(r"\W+", "_", label).strip("_") + ".hlo")).write_text(hlo)
+        comps, body_name = step_loop(hlo)
         counts, loops = census(comps, body_name)
         nested = "; ".join(f"{'  ' * (d - 1)}x{t}: {sum(c.values())} ({describe(c)})"
                            for d, t, c in loops) or "none"
