@@ -16,7 +16,6 @@ Variants, in one process (XLA flags such as command buffers need a process each)
   fused     exact, with each of the Newton solver's linear solves as one kernel
             (`fused_newton="gradient"`, `mjx_quad.newton.update_gradient`)
   solver    exact, with the whole Newton solver as one kernel a robot (`fused_newton=True`)
-  tree      solver, with MJX's scans over the body tree traced body by body (`straight_tree=True`)
 Any of them with "+cc" (e.g. `exact+cc`): compiled with XLA's CUDA-graph scheduling mode
 CONCURRENT, so independent kernels of the step's graphs may run at once (XLA's default, LHS, runs
 them one after another); the same program otherwise.
@@ -60,10 +59,7 @@ SETTINGS = {
     "cg": _MJX_ZOOM,
     "exact": {"unroll_solver": True, "line_search": "exact", "fused_newton": False},
     "fused": {"unroll_solver": True, "line_search": "exact", "fused_newton": "gradient"},
-    "solver": {"unroll_solver": True, "line_search": "exact", "fused_newton": True,
-               "straight_tree": False},
-    "tree": {"unroll_solver": True, "line_search": "exact", "fused_newton": True,
-             "straight_tree": True},
+    "solver": {"unroll_solver": True, "line_search": "exact", "fused_newton": True},
 }
 VARIANTS = tuple(SETTINGS)
 CONCURRENT = {"xla_gpu_command_buffer_scheduling_mode": "CONCURRENT"}

@@ -78,8 +78,6 @@ class Config:
                                          # (mjx_quad.newton; MJX-JAX only; with the zoom search,
                                          # or "gradient", only its linear solves); None: on a
                                          # GPU at up to 2,048 robots a program (1.47x at 30)
-    straight_tree: bool | None = False   # MJX-JAX's scans over the body tree traced body by
-                                         # body (mjx_quad.tree_scan; same physics to rounding)
     impl: str = "jax"                    # MJX physics: "jax" (MJX-JAX) or "warp" (MJX-Warp,
                                          # needs the `warp-lang` package; NVIDIA GPUs or CPU)
     # loop
@@ -165,8 +163,7 @@ class Config:
 
 # Fields added after checkpoints were first written, with the value a checkpoint lacking them
 # implies, so that older runs still resume.
-ADDED_FIELDS = {"impl": "jax", "unroll_solver": None, "line_search": "zoom", "fused_newton": False,
-                "straight_tree": False}
+ADDED_FIELDS = {"impl": "jax", "unroll_solver": None, "line_search": "zoom", "fused_newton": False}
 
 # Fields that do not change what a run computes: a resumed run may set them differently.
 RESUME_FREE = ("checkpoint_every", "keep_checkpoints")
@@ -266,8 +263,6 @@ def _validate(c: Config) -> None:
               "True, False, None (on a GPU where it applies) or 'gradient'")
     if c.fused_newton and c.impl != "jax":
         _fail("fused_newton", c.fused_newton, "False with impl='warp' (it patches MJX-JAX's solver)")
-    if c.straight_tree is not None and not isinstance(c.straight_tree, bool):
-        _fail("straight_tree", c.straight_tree, "True, False or None (on a GPU only)")
     if c.unroll_solver is not None and not isinstance(c.unroll_solver, bool):
         _fail("unroll_solver", c.unroll_solver, "True, False or None (on a GPU only)")
     if c.symmetry not in SYMMETRIES:

@@ -41,7 +41,7 @@ import jax.numpy as jnp
 from mujoco import mjx
 
 from mjx_quad import line_search as exact_ls
-from mjx_quad import newton, tree_scan
+from mjx_quad import newton
 from mjx_quad.config import LINE_SEARCHES
 
 _state = threading.local()
@@ -252,7 +252,7 @@ def line_search_for(m, line_search: str | None) -> str:
 
 
 def step(m, d, straight: bool | None = False, line_search: str | None = "zoom",
-         fused: bool | str | None = False, tree: bool | None = False):
+         fused: bool | str | None = False):
     """`mjx.step`, with MJX-JAX's solver loop as a fixed-trip scan (MJX-Warp: unchanged);
     `straight`: see `fixed_trips`; None: straight when JAX's default backend is a GPU (there 1.29x
     faster at batch 30 and 1.14x at 16,384, H200; on a CPU slower). `line_search`: "zoom" (MJX's)
@@ -260,8 +260,7 @@ def step(m, d, straight: bool | None = False, line_search: str | None = "zoom",
     allows it (there 1.35x at batch 30, H100; on a CPU no faster), else zoom. `fused`: the Newton
     solver as one kernel a robot (`newton`; with the zoom search, or `fused="gradient"`, only its
     linear solves); None: on a GPU where the model allows it, as for one robot (`rollout.resolved`
-    decides None for a whole program). `tree`: MJX-JAX's tree scans body by body
-    (`tree_scan.straight_tree`); None: on a GPU."""
+    decides None for a whole program)."""
     if line_search is not None and line_search not in LINE_SEARCHES:
         raise ValueError(f"line_search must be one of {LINE_SEARCHES} or None, got {line_search!r}")
     if straight is None:
@@ -279,8 +278,7 @@ def step(m, d, straight: bool | None = False, line_search: str | None = "zoom",
         return mjx.step(m, d)   # MJX-Warp, or an MJX whose solver could not be patched
     iterations = m.opt.iterations
     mode = None if not fused else "solver" if exact and fused is True else "gradient"
-    tree = jax.default_backend() == "gpu" if tree is None else tree
-    with exact_line_search(exact), fused_newton(mode), tree_scan.straight_tree(tree):
+    with exact_line_search(exact), fused_newton(mode):
         if isinstance(iterations, int) and iterations >= 2:
             with fixed_trips(iterations, straight):
                 return mjx.step(m, d)
