@@ -2,9 +2,12 @@
 time steps (the rollout's, and raw `mjx.step`'s), by opcode, from the optimised HLO. At a small
 batch a step is bound by launches, not arithmetic, so this count is what a latency lever must cut.
 A nested loop (the solver's iterations, MJX-JAX) is counted once and listed with its trip count
-when XLA knows it ("?" when data-dependent). Prints one markdown table.
+when XLA knows it ("?" when data-dependent). Prints one markdown table; with `--stages`, a second
+one that splits the rollout's kernels by the stage of MJX's step each was compiled from (from
+the HLO's op names, with `profile_step`'s named scopes around MJX's stages). On a GPU this is the
+split a profile cannot give: XLA runs the step as CUDA graphs, which a trace shows as one op.
 
-    python benchmarks/kernels.py --batch 30 [--set impl=warp]
+    python benchmarks/kernels.py --batch 30 [--set impl=warp] [--stages] [--dump DIR]
 """
 
 import argparse
@@ -16,6 +19,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "benchmarks"))
 
 import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
@@ -87,7 +91,12 @@ def main():
     ap.add_argument("--batch", type=int, default=30)
     ap.add_argument("--set", action="append", default=[], help="Config field=value")
     ap.add_argument("--dump", help="also write each program's optimised HLO into this folder")
+    ap.add_argument("--stages", action="store_true",
+                    help="also split the rollout's kernels by stage of MJX's step")
     a = ap.parse_args()
+    if a.stages:
+        import profile_step
+        profile_step.scope_stages()
     cfg = dataclasses.replace(Config(**parse_assignments(a.set)), trial_seconds=STEPS * TIMESTEP)
     mx = rollout.make_mjx_model(cfg)
     b = a.batch
@@ -134,6 +143,36 @@ def main():
         nested = "; ".join(f"{'  ' * (d - 1)}x{t}: {sum(c.values())} ({describe(c)})"
                            for d, t, c in loops) or "none"
         print(f"| {label} | {sum(counts.values())} ({describe(counts)}) | {nested} |")
+        if a.stages and label == "rollout":
+            split = by_stage(comps, body_name)
+    if a.stages:
+        print("\n| stage of the rollout's step | kernels (nested loops counted once) |\n|---|---|")
+        for name, n in split.most_common():
+            print(f"| {name} | {n} |")
+
+
+def by_stage(comps, name) -> collections.Counter:
+    """Kernels of computation `name` and its nested loops, by the innermost `profile_step`
+    stage named in the op names of the instructions each kernel was fused from (the most
+    common one); "other": the policy, the scan, and what no stage names."""
+    import profile_step
+    out = collections.Counter()
+    for line in comps[name]:
+        m = _INST.match(line)
+        if not m:
+            continue
+        if m.group(1) == "while":
+            out.update(by_stage(comps, re.search(r"body=%([^,\s]+)", line).group(1)))
+            continue
+        if m.group(1) in FREE:
+            continue
+        fused = re.search(r"calls=%([^,\s]+)", line)
+        lines = comps.get(fused.group(1), []) if fused else []
+        names = [n for x in lines + [line] for n in re.findall(r'op_name="([^"]*)"', x)]
+        votes = collections.Counter(profile_step.stage(n) for n in names)
+        votes.pop("other", None)
+        out[votes.most_common(1)[0][0] if votes else "other"] += 1
+    return out
 
 
 if __name__ == "__main__":
