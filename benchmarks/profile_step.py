@@ -16,6 +16,7 @@ Variants, in one process (XLA flags such as command buffers need a process each)
   fused     exact, with each of the Newton solver's linear solves as one kernel
             (`fused_newton="gradient"`, `mjx_quad.newton.update_gradient`)
   solver    exact, with the whole Newton solver as one kernel a robot (`fused_newton=True`)
+  sums      solver, with MJX's sums up the body tree as additions (`static_sums=True`)
 Any of them with "+cc" (e.g. `exact+cc`): compiled with XLA's CUDA-graph scheduling mode
 CONCURRENT, so independent kernels of the step's graphs may run at once (XLA's default, LHS, runs
 them one after another); the same program otherwise.
@@ -59,7 +60,10 @@ SETTINGS = {
     "cg": _MJX_ZOOM,
     "exact": {"unroll_solver": True, "line_search": "exact", "fused_newton": False},
     "fused": {"unroll_solver": True, "line_search": "exact", "fused_newton": "gradient"},
-    "solver": {"unroll_solver": True, "line_search": "exact", "fused_newton": True},
+    "solver": {"unroll_solver": True, "line_search": "exact", "fused_newton": True,
+               "static_sums": False},
+    "sums": {"unroll_solver": True, "line_search": "exact", "fused_newton": True,
+             "static_sums": True},
 }
 VARIANTS = tuple(SETTINGS)
 CONCURRENT = {"xla_gpu_command_buffer_scheduling_mode": "CONCURRENT"}

@@ -78,6 +78,9 @@ class Config:
                                          # (mjx_quad.newton; MJX-JAX only; with the zoom search,
                                          # or "gradient", only its linear solves); None: on a
                                          # GPU at up to 2,048 robots a program (1.47x at 30)
+    static_sums: bool | None = None      # MJX-JAX's sums up the body tree as additions, not
+                                         # scatter-adds (mjx_quad.static_sums; same physics to
+                                         # rounding); None: on a GPU (1.59x at batch 30, H100)
     impl: str = "jax"                    # MJX physics: "jax" (MJX-JAX) or "warp" (MJX-Warp,
                                          # needs the `warp-lang` package; NVIDIA GPUs or CPU)
     # loop
@@ -163,7 +166,8 @@ class Config:
 
 # Fields added after checkpoints were first written, with the value a checkpoint lacking them
 # implies, so that older runs still resume.
-ADDED_FIELDS = {"impl": "jax", "unroll_solver": None, "line_search": "zoom", "fused_newton": False}
+ADDED_FIELDS = {"impl": "jax", "unroll_solver": None, "line_search": "zoom", "fused_newton": False,
+                "static_sums": False}
 
 # Fields that do not change what a run computes: a resumed run may set them differently.
 RESUME_FREE = ("checkpoint_every", "keep_checkpoints")
@@ -263,6 +267,10 @@ def _validate(c: Config) -> None:
               "True, False, None (on a GPU where it applies) or 'gradient'")
     if c.fused_newton and c.impl != "jax":
         _fail("fused_newton", c.fused_newton, "False with impl='warp' (it patches MJX-JAX's solver)")
+    if c.static_sums is not None and not isinstance(c.static_sums, bool):
+        _fail("static_sums", c.static_sums, "True, False or None (on a GPU only)")
+    if c.static_sums and c.impl != "jax":
+        _fail("static_sums", c.static_sums, "False or None with impl='warp' (it patches MJX-JAX)")
     if c.unroll_solver is not None and not isinstance(c.unroll_solver, bool):
         _fail("unroll_solver", c.unroll_solver, "True, False or None (on a GPU only)")
     if c.symmetry not in SYMMETRIES:

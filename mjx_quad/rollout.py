@@ -188,7 +188,7 @@ def trial_start(cfg, mx, phys, d0, pert_qpos, pert_qvel, friction_scale=None):
 def physics_step(cfg, m, d, u):
     """One time step of the physics under control `u`, with the config's solver settings."""
     return solver_loop.step(m, d.replace(ctrl=u), cfg.unroll_solver, cfg.line_search,
-                            cfg.fused_newton)
+                            cfg.fused_newton, cfg.static_sums)
 
 
 def _trial(cfg, mx, phys, d0, genome, pert_qpos, pert_qvel, friction_scale):

@@ -22,6 +22,10 @@ the whole solver as one kernel a robot (`newton`; 1.41x more at batch 30), or wi
 search only its linear solves; either way the smooth stage's mass-matrix factorisation and solve
 are one kernel too (`newton.solve_mass`).
 
+`step(..., sums=True)` (`Config.static_sums`, on by default on a GPU) runs MJX's sums up the body
+tree as additions instead of scatter-adds (`static_sums`; 136 -> 88 kernels and 1.59x at batch
+30 on an H100, 1.33x at 16,384).
+
 MJX's solver is reached through `mujoco.mjx._src.solver`, a private module: its `jax` name is
 replaced by a forwarder that changes only `lax.while_loop` (and, straight, `lax.scan`'s unrolling),
 and only inside `fixed_trips`; its `_linesearch`, `_update_gradient` and `solve`, and
@@ -41,7 +45,7 @@ import jax.numpy as jnp
 from mujoco import mjx
 
 from mjx_quad import line_search as exact_ls
-from mjx_quad import newton
+from mjx_quad import newton, static_sums
 from mjx_quad.config import LINE_SEARCHES
 
 _state = threading.local()
@@ -252,7 +256,7 @@ def line_search_for(m, line_search: str | None) -> str:
 
 
 def step(m, d, straight: bool | None = False, line_search: str | None = "zoom",
-         fused: bool | str | None = False):
+         fused: bool | str | None = False, sums: bool | None = False):
     """`mjx.step`, with MJX-JAX's solver loop as a fixed-trip scan (MJX-Warp: unchanged);
     `straight`: see `fixed_trips`; None: straight when JAX's default backend is a GPU (there 1.29x
     faster at batch 30 and 1.14x at 16,384, H200; on a CPU slower). `line_search`: "zoom" (MJX's)
@@ -260,7 +264,8 @@ def step(m, d, straight: bool | None = False, line_search: str | None = "zoom",
     allows it (there 1.35x at batch 30, H100; on a CPU no faster), else zoom. `fused`: the Newton
     solver as one kernel a robot (`newton`; with the zoom search, or `fused="gradient"`, only its
     linear solves); None: on a GPU where the model allows it, as for one robot (`rollout.resolved`
-    decides None for a whole program)."""
+    decides None for a whole program). `sums`: MJX-JAX's sums up the body tree as additions
+    (`static_sums`); None: on a GPU."""
     if line_search is not None and line_search not in LINE_SEARCHES:
         raise ValueError(f"line_search must be one of {LINE_SEARCHES} or None, got {line_search!r}")
     if straight is None:
@@ -278,7 +283,8 @@ def step(m, d, straight: bool | None = False, line_search: str | None = "zoom",
         return mjx.step(m, d)   # MJX-Warp, or an MJX whose solver could not be patched
     iterations = m.opt.iterations
     mode = None if not fused else "solver" if exact and fused is True else "gradient"
-    with exact_line_search(exact), fused_newton(mode):
+    sums = jax.default_backend() == "gpu" if sums is None else sums
+    with exact_line_search(exact), fused_newton(mode), static_sums.static_sums(sums):
         if isinstance(iterations, int) and iterations >= 2:
             with fixed_trips(iterations, straight):
                 return mjx.step(m, d)

@@ -1,0 +1,91 @@
+"""MJX-JAX's sums up the body tree as plain additions (`Config.static_sums`).
+
+Walking the kinematic tree from the leaves to the root (subtree centres of mass, composite
+inertias, the bias forces of `rne`), `mujoco.mjx._src.scan.body_tree` adds each group's values
+into their parents with `jax.ops.segment_sum`, a scatter-add. Its indices are the model's, known
+when tracing, but XLA does not use that: under deterministic GPU ops (`mjx_quad` turns them on)
+it rewrites each scatter-add with repeated indices into a sort-free but multi-kernel sum, about
+two kernels each, 18 of a fused step's 137 at batch 30 (H100; `benchmarks/kernels.py`).
+
+Inside `static_sums()`, a `segment_sum` whose segment ids are a numpy array is instead the sum
+of each segment's rows, added one after another in index order: the same sums (in a fixed order,
+so as deterministic, and equal up to rounding), as elementwise additions that XLA fuses into the
+neighbouring kernels. Anything else goes to JAX's `segment_sum`. The module patched is private
+to MJX: if it is not where this expects it, nothing is patched and `INSTALLED` is False.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import threading
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+_state = threading.local()
+
+
+@contextlib.contextmanager
+def static_sums(on: bool = True):
+    """While tracing inside this context, MJX's tree scans sum with static additions."""
+    before = getattr(_state, "on", False)
+    _state.on = on
+    try:
+        yield
+    finally:
+        _state.on = before
+
+
+def segment_sum(data, segment_ids, num_segments=None, *args, **kwargs):
+    """`jax.ops.segment_sum`; with static ids (a numpy array) and `num_segments` inside
+    `static_sums()`, each segment's rows added in index order."""
+    if not (getattr(_state, "on", False) and isinstance(segment_ids, np.ndarray)
+            and num_segments is not None and not args and not kwargs
+            and segment_ids.ndim == 1 and len(segment_ids) == data.shape[0]):
+        return jax.ops.segment_sum(data, segment_ids, num_segments, *args, **kwargs)
+    rows = []
+    for s in range(int(num_segments)):
+        members = np.nonzero(segment_ids == s)[0]
+        if members.size == 0:
+            rows.append(jnp.zeros(data.shape[1:], data.dtype))
+            continue
+        acc = data[int(members[0])]
+        for k in members[1:]:
+            acc = acc + data[int(k)]
+        rows.append(acc)
+    return jnp.stack(rows)
+
+
+class _Ops:
+    """`jax.ops`, with `segment_sum` above."""
+
+    segment_sum = staticmethod(segment_sum)
+
+    def __getattr__(self, name):
+        return getattr(jax.ops, name)
+
+
+class _Jax:
+    """`jax`, with `_Ops` for `ops`."""
+
+    ops = _Ops()
+
+    def __getattr__(self, name):
+        return getattr(jax, name)
+
+
+def _install() -> bool:
+    try:
+        from mujoco.mjx._src import scan
+    except ImportError:
+        return False
+    if isinstance(scan.jax, _Jax):
+        return True
+    if scan.jax is not jax or not callable(getattr(scan, "body_tree", None)):
+        return False
+    scan.jax = _Jax()
+    return True
+
+
+INSTALLED = _install()

@@ -1,0 +1,78 @@
+"""MJX's sums up the body tree as plain additions (`Config.static_sums`): the same sums as
+`jax.ops.segment_sum`, the same step as MJX's to rounding, and no scatter-add left in it."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from mjx_quad import Config, ConfigError, rollout, solver_loop, static_sums
+
+from conftest import TINY, crashing_states
+
+
+def test_segment_sum_matches_jax():
+    """Static ids, with an empty segment and repeated ids out of order, inside and outside the
+    context (outside, and for traced ids, it is JAX's own)."""
+    x = jnp.asarray(np.random.default_rng(0).normal(size=(6, 3)), jnp.float32)
+    ids = np.array([2, 0, 2, 3, 0, 2])
+    want = np.asarray(jax.ops.segment_sum(x, ids, 5))
+    with static_sums.static_sums():
+        got = np.asarray(static_sums.segment_sum(x, ids, 5))
+        traced = np.asarray(jax.jit(lambda i: static_sums.segment_sum(x, i, 5))(ids))
+    np.testing.assert_allclose(got, want, rtol=1e-6, atol=1e-6)
+    assert got.shape == (5, 3) and np.all(got[1] == 0) and np.all(got[4] == 0)
+    np.testing.assert_array_equal(traced, want)
+
+
+@pytest.fixture(scope="module")
+def states():
+    mx = rollout.make_mjx_model(TINY)
+    return mx, crashing_states(mx, 8, seed=2)
+
+
+def _program(mx, sums):
+    return jax.jit(jax.vmap(lambda s: solver_loop.step(mx, s, sums=sums)))
+
+
+def _scatter_adds(jaxpr) -> int:
+    """Scatter-adds over more than one robot (a batch dimension) in a jaxpr, nested ones too."""
+    n = 0
+    for e in jaxpr.eqns:
+        for p in e.params.values():
+            for q in p if isinstance(p, (list, tuple)) else [p]:
+                if hasattr(q, "eqns"):
+                    n += _scatter_adds(q)
+                elif hasattr(q, "jaxpr") and hasattr(q.jaxpr, "eqns"):
+                    n += _scatter_adds(q.jaxpr)
+        if e.primitive.name == "scatter-add" and e.outvars[0].aval.shape[:1] == (8,):
+            n += 1
+    return n
+
+
+def test_step_is_mjx_step_without_scatter_adds(states):
+    """Contact-rich states: the step's accelerations and positions agree with MJX's to float32
+    rounding, and its program has none of the tree scans' batched scatter-adds (MJX's has 9)."""
+    mx, s = states
+    plain, summed = _program(mx, False), _program(mx, True)
+    a, b = plain(s), summed(s)
+    scale = np.abs(np.asarray(a.qacc)).max()
+    assert np.abs(np.asarray(a.qacc) - np.asarray(b.qacc)).max() <= 1e-4 * scale
+    np.testing.assert_allclose(np.asarray(b.qpos), np.asarray(a.qpos), atol=1e-6)
+    np.testing.assert_allclose(np.asarray(b.qfrc_bias), np.asarray(a.qfrc_bias),
+                               rtol=1e-4, atol=1e-5)
+    assert _scatter_adds(jax.make_jaxpr(plain)(s).jaxpr) >= 6
+    assert _scatter_adds(jax.make_jaxpr(summed)(s).jaxpr) == 0
+    np.testing.assert_array_equal(np.asarray(summed(s).qacc), np.asarray(b.qacc))   # repeats
+
+
+def test_config_field():
+    assert Config().static_sums is None   # on a GPU, off on a CPU
+    with pytest.raises(ConfigError, match="static_sums"):
+        Config(static_sums="yes")
+    # a config saved before the field existed ran with MJX's scatter-adds
+    assert Config.from_dict({k: v for k, v in TINY.to_dict().items()
+                             if k != "static_sums"}).static_sums is False
+    with pytest.raises(ConfigError, match="static_sums"):
+        Config(static_sums=True, impl="warp")
+    assert static_sums.INSTALLED
