@@ -7,10 +7,11 @@ its own perturbation with it). Chaos turns any rounding difference into centimet
 columns are the largest |difference| in distance over the batch.
 
     python benchmarks/determinism.py --impls jax warp --batch 30 [--line-searches zoom exact]
-        [--fused none false]
+        [--fused none false] [--sums none false]
 
 (`--fused`: `Config.fused_newton` for the MJX-JAX rows; "none", the package's default, fuses the
-Newton solver on a GPU at this batch; a saved result's own config is unfused.)
+Newton solver on a GPU at this batch; a saved result's own config is unfused. `--sums`:
+`Config.static_sums` likewise; "none" is on on a GPU.)
 """
 
 import argparse
@@ -38,6 +39,8 @@ def main() -> None:
     ap.add_argument("--fused", nargs="+", default=["none"],
                     choices=["none", "false", "true", "gradient"],
                     help="Config.fused_newton for the MJX-JAX rows")
+    ap.add_argument("--sums", nargs="+", default=["none"], choices=["none", "false", "true"],
+                    help="Config.static_sums for the MJX-JAX rows")
     ap.add_argument("--batch", type=int, default=30)
     ap.add_argument("--shift", type=int, default=7)
     ap.add_argument("--angle", type=float, default=0.01)
@@ -48,14 +51,18 @@ def main() -> None:
     flags = os.environ.get("XLA_FLAGS", "")
     print(f"walker {a.result}, batch {a.batch}, device {jax.devices()[0].device_kind}, "
           f"XLA_FLAGS={flags!r}\n")
-    print("| impl | line search | fused_newton | mean distance (m) | max diff, same batch again (m) | "
+    print("| impl | line search | fused_newton | static_sums | mean distance (m) | "
+          "max diff, same batch again (m) | "
           f"max diff, batch rolled by {a.shift} (m) | identical again | s |")
-    print("|---|---|---|---|---|---|---|---|")
-    rows = [(i, ls, f) for i in a.impls for ls in a.line_searches for f in a.fused
-            if i == "jax" or (ls == "zoom" and f in ("none", "false"))]
-    for impl, ls, f in rows:
+    print("|---|---|---|---|---|---|---|---|---|")
+    rows = [(i, ls, f, su) for i in a.impls for ls in a.line_searches for f in a.fused
+            for su in a.sums
+            if i == "jax" or (ls == "zoom" and f in ("none", "false") and su in ("none", "false"))]
+    for impl, ls, f, su in rows:
         fused = parse_value(f) if impl == "jax" else False
-        cfg = dataclasses.replace(r.config, impl=impl, line_search=ls, fused_newton=fused)
+        sums = parse_value(su) if impl == "jax" else False
+        cfg = dataclasses.replace(r.config, impl=impl, line_search=ls, fused_newton=fused,
+                                  static_sums=sums)
         mx = rollout.make_mjx_model(cfg)
         phys = body.physics_from_config(cfg)
         run = xla.jit(lambda g, p, cfg=cfg, mx=mx, phys=phys:
@@ -66,7 +73,8 @@ def main() -> None:
         rolled = jax.tree.map(lambda x: jnp.roll(x, a.shift, axis=0), pert)
         d3 = np.roll(np.asarray(run(genomes, rolled)), -a.shift)
         shown = rollout.resolved(cfg, mx, a.batch).fused_newton
-        print(f"| {impl} | {ls} | {shown} | {d1.mean():.4f} | {np.abs(d2 - d1).max():.2e} | "
+        sums = jax.default_backend() == "gpu" if sums is None else sums
+        print(f"| {impl} | {ls} | {shown} | {sums} | {d1.mean():.4f} | {np.abs(d2 - d1).max():.2e} | "
               f"{np.abs(d3 - d1).max():.2e} | {bool(np.array_equal(d1, d2))} | "
               f"{time.perf_counter() - t0:.0f} |", flush=True)
 
