@@ -133,6 +133,7 @@ def main():
                                 raw(step=solver_loop.step), q))
     except ImportError:   # an older tree (A/B runs)
         pass
+    split = None
     for label, fn, arg in programs:
         hlo = fn.lower(arg).compile().as_text()
         if a.dump:
@@ -145,7 +146,7 @@ def main():
         print(f"| {label} | {sum(counts.values())} ({describe(counts)}) | {nested} |")
         if a.stages and label == "rollout":
             split = by_stage(comps, body_name)
-    if a.stages:
+    if split is not None:
         print("\n| stage of the rollout's step | kernels (nested loops counted once) |\n|---|---|")
         for name, n in split.most_common():
             print(f"| {name} | {n} |")

@@ -255,6 +255,21 @@ def line_search_for(m, line_search: str | None) -> str:
     return "exact" if jax.default_backend() == "gpu" and _why_not_exact(m) is None else "zoom"
 
 
+def static_sums_for(m, sums: bool | None) -> bool:
+    """Whether `step` sums up model `m`'s body tree with `static_sums` for `sums`: as given, or
+    for None on a GPU where it applies (MJX-JAX, and MJX's tree scan found to patch)."""
+    if sums is not None and not isinstance(sums, bool):
+        raise ValueError(f"static_sums must be True, False or None, got {sums!r}")
+    applies = m.impl == mjx.Impl.JAX and static_sums.INSTALLED
+    if sums and not applies:
+        why = ("it needs MJX-JAX (impl='jax')" if m.impl != mjx.Impl.JAX
+               else "this MJX's tree scan could not be patched")
+        raise ValueError(f"static_sums=True cannot be used here: {why}")
+    if sums is None:
+        return applies and jax.default_backend() == "gpu"
+    return sums
+
+
 def step(m, d, straight: bool | None = False, line_search: str | None = "zoom",
          fused: bool | str | None = False, sums: bool | None = False):
     """`mjx.step`, with MJX-JAX's solver loop as a fixed-trip scan (MJX-Warp: unchanged);
@@ -279,11 +294,12 @@ def step(m, d, straight: bool | None = False, line_search: str | None = "zoom",
     why = _why_not_fused(m) if fused else None
     if why:
         raise ValueError(f"fused_newton={fused!r} cannot be used here: {why}")
+    sums = static_sums_for(m, sums)
     if not (INSTALLED and m.impl == mjx.Impl.JAX):
-        return mjx.step(m, d)   # MJX-Warp, or an MJX whose solver could not be patched
+        with static_sums.static_sums(sums):   # MJX-Warp (never on), or an unpatched solver
+            return mjx.step(m, d)
     iterations = m.opt.iterations
     mode = None if not fused else "solver" if exact and fused is True else "gradient"
-    sums = jax.default_backend() == "gpu" if sums is None else sums
     with exact_line_search(exact), fused_newton(mode), static_sums.static_sums(sums):
         if isinstance(iterations, int) and iterations >= 2:
             with fixed_trips(iterations, straight):

@@ -4,8 +4,9 @@ Walking the kinematic tree from the leaves to the root (subtree centres of mass,
 inertias, the bias forces of `rne`), `mujoco.mjx._src.scan.body_tree` adds each group's values
 into their parents with `jax.ops.segment_sum`, a scatter-add. Its indices are the model's, known
 when tracing, but XLA does not use that: under deterministic GPU ops (`mjx_quad` turns them on)
-it rewrites each scatter-add with repeated indices into a sort-free but multi-kernel sum, about
-two kernels each, 18 of a fused step's 137 at batch 30 (H100; `benchmarks/kernels.py`).
+it rewrites each scatter-add with repeated indices into about two kernels. Summed statically,
+a fused step at batch 30 has 88 kernels instead of 136 and is 1.59x faster (H100): the rewritten
+sums go, and the stages around them fuse (`benchmarks/RESULTS.md`, session 14).
 
 Inside `static_sums()`, a `segment_sum` whose segment ids are a numpy array is instead the sum
 of each segment's rows, added one after another in index order: the same sums (in a fixed order,
@@ -44,6 +45,8 @@ def segment_sum(data, segment_ids, num_segments=None, *args, **kwargs):
             and num_segments is not None and not args and not kwargs
             and segment_ids.ndim == 1 and len(segment_ids) == data.shape[0]):
         return jax.ops.segment_sum(data, segment_ids, num_segments, *args, **kwargs)
+    if int(num_segments) == 0:
+        return jnp.zeros((0,) + data.shape[1:], data.dtype)
     rows = []
     for s in range(int(num_segments)):
         members = np.nonzero(segment_ids == s)[0]

@@ -11,18 +11,31 @@ from mjx_quad import Config, ConfigError, rollout, solver_loop, static_sums
 from conftest import TINY, crashing_states
 
 
+def _scatters(fn, *args) -> int:
+    """Scatter-adds in `fn`'s jaxpr, nested ones too."""
+    return str(jax.make_jaxpr(fn)(*args)).count("scatter-add")
+
+
 def test_segment_sum_matches_jax():
-    """Static ids, with an empty segment and repeated ids out of order, inside and outside the
-    context (outside, and for traced ids, it is JAX's own)."""
-    x = jnp.asarray(np.random.default_rng(0).normal(size=(6, 3)), jnp.float32)
-    ids = np.array([2, 0, 2, 3, 0, 2])
-    want = np.asarray(jax.ops.segment_sum(x, ids, 5))
+    """Static ids with an empty segment, repeated ids out of order, and ids that JAX drops (-1,
+    as MJX's `scan._index` gives for a parent in another group, and past the last segment),
+    under vmap too; no segments at all. Inside the context that is additions, no scatter-add;
+    outside it, and for traced ids, JAX's own."""
+    x = jnp.asarray(np.random.default_rng(0).normal(size=(4, 6, 3)), jnp.float32)
+    ids = np.array([2, 0, 2, -1, 0, 5])
+    want = np.asarray(jax.vmap(lambda v: jax.ops.segment_sum(v, ids, 5))(x))
+    mine = jax.vmap(lambda v: static_sums.segment_sum(v, ids, 5))
     with static_sums.static_sums():
-        got = np.asarray(static_sums.segment_sum(x, ids, 5))
-        traced = np.asarray(jax.jit(lambda i: static_sums.segment_sum(x, i, 5))(ids))
+        got = np.asarray(mine(x))
+        assert _scatters(mine, x) == 0
+        traced = np.asarray(jax.jit(lambda i: static_sums.segment_sum(x[0], i, 5))(ids))
+        assert static_sums.segment_sum(x[0], ids, 0).shape == (0, 3)
     np.testing.assert_allclose(got, want, rtol=1e-6, atol=1e-6)
-    assert got.shape == (5, 3) and np.all(got[1] == 0) and np.all(got[4] == 0)
-    np.testing.assert_array_equal(traced, want)
+    assert got.shape == (4, 5, 3) and np.all(got[:, 1] == 0) and np.all(got[:, 3:] == 0)
+    np.testing.assert_array_equal(traced, want[0])
+    theirs = jax.vmap(lambda v: static_sums.segment_sum(v, ids, 5))   # a new trace, outside
+    assert _scatters(theirs, x) == 1   # outside the context: JAX's segment_sum
+    np.testing.assert_array_equal(np.asarray(theirs(x)), want)
 
 
 @pytest.fixture(scope="module")
@@ -52,7 +65,8 @@ def _scatter_adds(jaxpr) -> int:
 
 def test_step_is_mjx_step_without_scatter_adds(states):
     """Contact-rich states: the step's accelerations and positions agree with MJX's to float32
-    rounding, and its program has none of the tree scans' batched scatter-adds (MJX's has 9)."""
+    rounding, and its program has none of the tree scans' batched scatter-adds (MJX 3.17's
+    step has 9)."""
     mx, s = states
     plain, summed = _program(mx, False), _program(mx, True)
     a, b = plain(s), summed(s)
@@ -64,6 +78,23 @@ def test_step_is_mjx_step_without_scatter_adds(states):
     assert _scatter_adds(jax.make_jaxpr(plain)(s).jaxpr) >= 6
     assert _scatter_adds(jax.make_jaxpr(summed)(s).jaxpr) == 0
     np.testing.assert_array_equal(np.asarray(summed(s).qacc), np.asarray(b.qacc))   # repeats
+
+
+def test_on_by_default_on_a_gpu_only(states, monkeypatch):
+    """None: on where JAX's backend is a GPU, off on a CPU; True, False as given; True refused
+    where it cannot apply; a non-bool refused."""
+    mx, _ = states
+    assert solver_loop.static_sums_for(mx, None) is False   # this CPU
+    assert solver_loop.static_sums_for(mx, True) is True
+    monkeypatch.setattr(jax, "default_backend", lambda: "gpu")
+    assert solver_loop.static_sums_for(mx, None) is True
+    assert solver_loop.static_sums_for(mx, False) is False
+    with pytest.raises(ValueError, match="static_sums"):
+        solver_loop.static_sums_for(mx, "no")
+    monkeypatch.setattr(static_sums, "INSTALLED", False)
+    assert solver_loop.static_sums_for(mx, None) is False
+    with pytest.raises(ValueError, match="could not be patched"):
+        solver_loop.static_sums_for(mx, True)
 
 
 def test_config_field():
