@@ -26,7 +26,7 @@ import jax.numpy as jnp
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
-from mjx_quad import Result, analysis, body, rollout, xla  # noqa: E402
+from mjx_quad import Result, analysis, body, rollout, solver_loop, xla  # noqa: E402
 from mjx_quad.cli import parse_value  # noqa: E402
 
 
@@ -73,7 +73,7 @@ def main() -> None:
         rolled = jax.tree.map(lambda x: jnp.roll(x, a.shift, axis=0), pert)
         d3 = np.roll(np.asarray(run(genomes, rolled)), -a.shift)
         shown = rollout.resolved(cfg, mx, a.batch).fused_newton
-        sums = jax.default_backend() == "gpu" if sums is None else sums
+        sums = solver_loop.static_sums_for(mx, sums)
         print(f"| {impl} | {ls} | {shown} | {sums} | {d1.mean():.4f} | {np.abs(d2 - d1).max():.2e} | "
               f"{np.abs(d3 - d1).max():.2e} | {bool(np.array_equal(d1, d2))} | "
               f"{time.perf_counter() - t0:.0f} |", flush=True)

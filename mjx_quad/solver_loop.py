@@ -37,18 +37,15 @@ falls back to the plain `mjx.step` (same results, slower), or refuses `line_sear
 
 from __future__ import annotations
 
-import contextlib
-import threading
-
 import jax
 import jax.numpy as jnp
 from mujoco import mjx
 
 from mjx_quad import line_search as exact_ls
-from mjx_quad import newton, static_sums
+from mjx_quad import newton, static_sums, tracing
 from mjx_quad.config import LINE_SEARCHES
 
-_state = threading.local()
+_state = tracing.Settings(trips=None, straight=False, exact=False, fused=None)
 _ZOOM = None   # MJX's own line search, once installed
 _GRADIENT = None   # MJX's own gradient update, once installed
 _SOLVE = None   # MJX's own solver, once installed
@@ -75,14 +72,14 @@ class _Lax:
 
     @staticmethod
     def while_loop(cond_fun, body_fun, init_val):
-        trips = getattr(_state, "trips", None)
+        trips = _state.trips
         if trips is None:
             return jax.lax.while_loop(cond_fun, body_fun, init_val)
         return _masked_scan(cond_fun, body_fun, init_val, trips, _state.straight)
 
     @staticmethod
     def scan(*args, **kwargs):
-        if getattr(_state, "trips", None) is not None and _state.straight:
+        if _state.trips is not None and _state.straight:
             kwargs["unroll"] = True   # the line search: fixed trips, traced one after another
         return jax.lax.scan(*args, **kwargs)
 
@@ -97,19 +94,19 @@ class _Jax:
 
 
 def _linesearch(m, d, ctx):
-    if getattr(_state, "exact", False):
+    if _state.exact:
         return exact_ls.linesearch(m, d, ctx)
     return _ZOOM(m, d, ctx)
 
 
 def _update_gradient(m, d, ctx):
-    if getattr(_state, "fused", None) == "gradient":
+    if _state.fused == "gradient":
         return newton.update_gradient(m, d, ctx)
     return _GRADIENT(m, d, ctx)
 
 
 def _solve(m, d):
-    if getattr(_state, "fused", None) == "solver":
+    if _state.fused == "solver":
         if newton.fits(d):
             return newton.solve_constraints(m, d)
         with fused_newton("gradient"):   # too many rows for one program: fuse the solves only
@@ -119,7 +116,7 @@ def _solve(m, d):
 
 def _mass_fused(m) -> bool:
     from mujoco.mjx._src import support
-    return getattr(_state, "fused", None) is not None and not support.is_sparse(m)
+    return _state.fused is not None and not support.is_sparse(m)
 
 
 def _factor_m(m, d):
@@ -173,7 +170,6 @@ def _install() -> bool:
 INSTALLED = _install()
 
 
-@contextlib.contextmanager
 def fixed_trips(n: int, straight: bool = False):
     """While tracing inside this context, MJX-JAX's solver loop is a masked scan of `n` trips;
     `straight`: the trips, and the line search's, traced one after another with no loop at all
@@ -181,36 +177,19 @@ def fixed_trips(n: int, straight: bool = False):
     in a CUDA graph)."""
     if n < 1:
         raise ValueError(f"fixed_trips needs n >= 1, got {n}")
-    before = getattr(_state, "trips", None), getattr(_state, "straight", False)
-    _state.trips, _state.straight = int(n), bool(straight)
-    try:
-        yield
-    finally:
-        _state.trips, _state.straight = before
+    return _state.set(trips=int(n), straight=bool(straight))
 
 
-@contextlib.contextmanager
 def exact_line_search(on: bool = True):
     """While tracing inside this context, MJX-JAX's solver uses `line_search.linesearch`."""
-    before = getattr(_state, "exact", False)
-    _state.exact = bool(on)
-    try:
-        yield
-    finally:
-        _state.exact = before
+    return _state.set(exact=bool(on))
 
 
-@contextlib.contextmanager
 def fused_newton(mode: str | None = "solver"):
     """While tracing inside this context, MJX-JAX's Newton solver runs as one kernel a robot
     (`mode` "solver": `newton.solve_constraints`, which has the exact line search) or only its
     gradient updates' solves do ("gradient": `newton.update_gradient`); None: MJX's own."""
-    before = getattr(_state, "fused", None)
-    _state.fused = mode
-    try:
-        yield
-    finally:
-        _state.fused = before
+    return _state.set(fused=mode)
 
 
 def _why_not(m, supports) -> str | None:

@@ -17,31 +17,24 @@ to MJX: if it is not where this expects it, nothing is patched and `INSTALLED` i
 
 from __future__ import annotations
 
-import contextlib
-import threading
-
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-_state = threading.local()
+from mjx_quad import tracing
+
+_state = tracing.Settings(on=False)
 
 
-@contextlib.contextmanager
 def static_sums(on: bool = True):
     """While tracing inside this context, MJX's tree scans sum with static additions."""
-    before = getattr(_state, "on", False)
-    _state.on = on
-    try:
-        yield
-    finally:
-        _state.on = before
+    return _state.set(on=bool(on))
 
 
 def segment_sum(data, segment_ids, num_segments=None, *args, **kwargs):
     """`jax.ops.segment_sum`; with static ids (a numpy array) and `num_segments` inside
     `static_sums()`, each segment's rows added in index order."""
-    if not (getattr(_state, "on", False) and isinstance(segment_ids, np.ndarray)
+    if not (_state.on and isinstance(segment_ids, np.ndarray)
             and num_segments is not None and not args and not kwargs
             and segment_ids.ndim == 1 and len(segment_ids) == data.shape[0]):
         return jax.ops.segment_sum(data, segment_ids, num_segments, *args, **kwargs)

@@ -107,3 +107,20 @@ def test_config_field():
     with pytest.raises(ConfigError, match="static_sums"):
         Config(static_sums=True, impl="warp")
     assert static_sums.INSTALLED
+
+
+def test_tracing_settings_are_per_thread_and_restored():
+    """`tracing.Settings` (the patched functions' switches): a `with` block's values, restored
+    after it even on an error, and unseen by another thread."""
+    import threading
+    from mjx_quad import tracing
+    s = tracing.Settings(on=False, mode=None)
+    seen = []
+    with pytest.raises(RuntimeError):
+        with s.set(on=True, mode="x"):
+            assert (s.on, s.mode) == (True, "x")
+            t = threading.Thread(target=lambda: seen.append((s.on, s.mode)))
+            t.start()
+            t.join()
+            raise RuntimeError
+    assert (s.on, s.mode) == (False, None) and seen == [(False, None)]
