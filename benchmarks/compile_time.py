@@ -1,0 +1,88 @@
+"""Compile time against run time of the paper run's program: for each variant of XLA compile
+options, the chunk program `evolve` runs (`chunk` generations in one `lax.scan`) is traced and
+lowered, compiled, run once and run again, in one process, so the variants are an A/B on one
+machine. Prints one markdown table with the paper run each variant predicts (lower + compile +
+chunks x steady chunk time) and the chunk's best fitness (a different rounding shows as another
+history).
+
+    python benchmarks/compile_time.py --preset paper \
+        --variants default llvm_par:xla_gpu_enable_llvm_module_compilation_parallelism=true
+
+A variant is NAME or NAME:KEY=VALUE[,KEY=VALUE...]; `default` is XLA's settings. The options go
+to the program as `compiler_options` (`xla.extra_options`); XLA refuses one it does not know.
+"""
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+import jax  # noqa: E402
+
+from mjx_quad import config as config_mod, evolution, rollout, xla  # noqa: E402
+from mjx_quad.cli import parse_assignments, parse_value  # noqa: E402
+
+
+def parse_variant(text: str) -> tuple[str, dict]:
+    name, _, opts = text.partition(":")
+    out = {}
+    for item in filter(None, opts.split(",")):
+        k, _, v = item.partition("=")
+        out[k.strip()] = parse_value(v.strip())
+    return name, out
+
+
+def measure(cfg, opts: dict) -> dict:
+    length = evolution.chunk_length(cfg)
+    mx = rollout.make_mjx_model(cfg)
+    with xla.extra_options(**opts):
+        run = evolution.make_chunk(cfg, mx, length)
+    state, params = evolution.init_state(cfg), evolution.params_from_config(cfg)
+    t0 = time.perf_counter()
+    lowered = run.lower(state, params)
+    t1 = time.perf_counter()
+    compiled = lowered.compile()
+    t2 = time.perf_counter()
+    s1, m = jax.block_until_ready(compiled(state, params))
+    t3 = time.perf_counter()
+    jax.block_until_ready(compiled(s1, params))
+    t4 = time.perf_counter()
+    chunks = cfg.generations // length
+    steady = t4 - t3
+    return {"lower": t1 - t0, "compile": t2 - t1, "first": t3 - t2, "steady": steady,
+            "ms_step": 1e3 * steady / (length * cfg.trials * cfg.steps),
+            "paper": (t1 - t0) + (t2 - t1) + (t3 - t2) + (chunks - 1) * steady,
+            "best": float(m["best"][-1])}
+
+
+def main():
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--preset", default="paper")
+    p.add_argument("--set", nargs="*", default=[], metavar="FIELD=VALUE")
+    p.add_argument("--variants", nargs="+", default=["default"])
+    a = p.parse_args()
+    cfg = config_mod.preset(a.preset, **parse_assignments(a.set))
+    dev = jax.devices()[0]
+    print(f"{dev.platform} ({dev.device_kind}), preset {a.preset} {' '.join(a.set)}, "
+          f"{cfg.generations} generations in chunks of {evolution.chunk_length(cfg)}\n")
+    print("| variant | options | lower (s) | compile (s) | first chunk run (s) | steady chunk (s) "
+          "| ms a step | predicted run (s) | best fitness, first chunk |")
+    print("|---|---|---|---|---|---|---|---|---|")
+    for v in a.variants:
+        name, opts = parse_variant(v)
+        shown = ", ".join(f"{k}={val}" for k, val in opts.items()) or "XLA's"
+        try:
+            r = measure(cfg, opts)
+        except Exception as e:   # noqa: BLE001  (an option XLA refuses: a row, not an abort)
+            print(f"| {name} | {shown} | failed: {str(e).splitlines()[0][:120]} |||||||", flush=True)
+            continue
+        print(f"| {name} | {shown} | {r['lower']:.1f} | {r['compile']:.1f} | {r['first']:.2f} | "
+              f"{r['steady']:.2f} | {r['ms_step']:.3f} | {r['paper']:.1f} | {r['best']:.6f} |",
+              flush=True)
+
+
+if __name__ == "__main__":
+    main()
