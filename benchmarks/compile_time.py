@@ -8,7 +8,8 @@ history).
     python benchmarks/compile_time.py --preset paper \
         --variants default llvm_par:xla_gpu_enable_llvm_module_compilation_parallelism=true
 
-A variant is NAME or NAME:KEY=VALUE[,KEY=VALUE...]; `default` is XLA's settings. The options go
+A variant is NAME or NAME:KEY=VALUE[,KEY=VALUE...] (a list value as KEY=A,B,C); `default` is
+XLA's settings. The options go
 to the program as `compiler_options` (`xla.extra_options`); XLA refuses one it does not know.
 """
 
@@ -28,8 +29,14 @@ from mjx_quad.cli import parse_assignments, parse_value  # noqa: E402
 
 def parse_variant(text: str) -> tuple[str, dict]:
     name, _, opts = text.partition(":")
-    out = {}
+    items = []
     for item in filter(None, opts.split(",")):
+        if "=" in item or not items:
+            items.append(item)
+        else:   # a list value: KEY=A,B,C
+            items[-1] += "," + item
+    out = {}
+    for item in items:
         k, _, v = item.partition("=")
         out[k.strip()] = parse_value(v.strip())
     return name, out

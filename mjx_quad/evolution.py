@@ -128,13 +128,18 @@ def make_chunk(cfg: Config, mx, length: int) -> Callable:
     return run
 
 
-def run_chunks(run: Callable, state, params, first: int, last: int):
+def run_chunks(run: Callable, state, params, first: int, last: int,
+               dispatched: Callable[[], None] | None = None):
     """The impure loop's core, shared by `evolve` and `sweep.evolve_runs`: runs chunks
     `first..last-1` of the jitted chunk program `run`, yielding (chunk index, state, the chunk's
-    metrics on the host, seconds it took) after each."""
+    metrics on the host, seconds it took) after each. `dispatched()` is called once, when the
+    first chunk has been compiled and handed to the device, before waiting for it: the moment
+    from which the host is idle."""
     for c in range(first, last):
         t0 = time.perf_counter()
         state, metrics = run(state, params)
+        if dispatched is not None and c == first:
+            dispatched()
         metrics = jax.device_get(metrics)
         yield c, state, metrics, time.perf_counter() - t0
 
@@ -194,8 +199,10 @@ def evolve(cfg: Config, *, progress: Callable[[str], None] | None = print, mj_mo
         stop = stack.enter_context(ckpt.StopOnSignal(enabled=store is not None))
         every = checkpoint_period(cfg, length)
         n_chunks, compile_s = cfg.generations // length, None
-        warm = _precompile_retrials(cfg, retrial_mx)
-        for c, state, metrics, dt in run_chunks(run, state, params, start // length, n_chunks):
+        warm = []   # the re-trials compile once the first chunk runs (not beside its compile)
+        start_retrials = lambda: warm.append(_precompile_retrials(cfg, retrial_mx))
+        for c, state, metrics, dt in run_chunks(run, state, params, start // length, n_chunks,
+                                                dispatched=start_retrials):
             compile_s = dt if compile_s is None else compile_s
             chunks.append(metrics)
             gen = (c + 1) * length
@@ -208,8 +215,8 @@ def evolve(cfg: Config, *, progress: Callable[[str], None] | None = print, mj_mo
             if stop.requested and not done:
                 raise ckpt.Interrupted(gen, store.run_dir, stop.signal_name)
     history = _history(chunks)
-    if warm is not None:
-        warm.join()
+    for thread in filter(None, warm):
+        thread.join()
     fragility = retrial(cfg, np.asarray(state.best_genome), mx=retrial_mx)
     if progress is not None:
         progress(fragility_line(float(state.best_fitness), int(state.best_generation), fragility))
@@ -432,7 +439,8 @@ def _host_idle_while_running() -> bool:
 def _precompile_retrials(cfg: Config, mx) -> threading.Thread | None:
     """On a GPU, starts compiling the end-of-run re-trials' program (7.5-40 s on an H100, with the
     step's levers) while the generations run, when the host's cores are otherwise idle. On a CPU
-    the generations use the cores it would take (measured: no gain), so None."""
+    the generations use the cores it would take (measured: no gain), so None. `evolve` starts it
+    once the first chunk runs, not beside that chunk's own tracing and compile."""
     if not _host_idle_while_running():
         return None
     return precompile(_cached_retrial(cfg, cfg.retrials, float(cfg.retrial_angle), mx),

@@ -59,6 +59,22 @@ def test_retrial_and_evaluate_check_their_arguments():
         Config(trial_seconds=2e7)
 
 
+def test_run_chunks_reports_the_first_dispatch_once():
+    """`dispatched` (where `evolve` starts the re-trials' compile) runs once, after the first
+    chunk's call returned and before the loop waits for it, and not again for later chunks."""
+    events = []
+
+    def run(state, params):
+        events.append(("run", state))
+        return state + 1, {"m": jnp.float32(state)}
+
+    loop = evolve_mod.run_chunks(run, 0, None, 2, 5, dispatched=lambda: events.append("go"))
+    for c, state, metrics, _ in loop:
+        events.append(("chunk", c))
+    assert events == [("run", 0), "go", ("chunk", 2), ("run", 1), ("chunk", 3), ("run", 2),
+                      ("chunk", 4)]
+
+
 def test_precompile_serves_the_later_call(caplog):
     """A program compiled by `precompile` is not compiled again by the call after `join`."""
     f = xla.jit(lambda x: jnp.cumsum(jnp.sin(x)) * 3)
