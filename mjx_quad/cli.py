@@ -162,8 +162,10 @@ def _evolve(args) -> int:
         # stopped at once (a second Ctrl-C): the newest finished checkpoint is intact
         raise Interrupted(checkpoint.list_steps(out)[-1], out, "SIGINT") from None
     result.save(out)
+    t = result.timing
     print(f"wrote {out}  (best distance {result.history['best_distance'].max():.3f} m, "
-          f"{result.timing['wall_s']:.0f} s)")
+          f"{t['wall_s']:.0f} s: first chunk {t['first_chunk_s'] or 0:.1f} s with its compile, "
+          f"checkpoints {t['checkpoint_s']:.1f} s, re-trials {t['retrial_s']:.1f} s)")
     return 0
 
 

@@ -198,7 +198,7 @@ def evolve(cfg: Config, *, progress: Callable[[str], None] | None = print, mj_mo
             state, chunks, start = _restore(cfg, resume, store, mx, report, info)
         stop = stack.enter_context(ckpt.StopOnSignal(enabled=store is not None))
         every = checkpoint_period(cfg, length)
-        n_chunks, compile_s = cfg.generations // length, None
+        n_chunks, compile_s, save_s = cfg.generations // length, None, 0.0
         warm = []   # the re-trials compile once the first chunk runs (not beside its compile)
         start_retrials = lambda: warm.append(_precompile_retrials(cfg, retrial_mx))
         for c, state, metrics, dt in run_chunks(run, state, params, start // length, n_chunks,
@@ -210,19 +210,24 @@ def evolve(cfg: Config, *, progress: Callable[[str], None] | None = print, mj_mo
                 progress(progress_line(cfg, gen, metrics, rollout.robot_steps(cfg, length) / dt))
             done = c + 1 == n_chunks
             if store is not None and (done or stop.requested or (every and (c + 1) % every == 0)):
+                t_save = time.perf_counter()
                 with stop.protect():
                     _save(cfg, store, gen, state, chunks, mx)
+                save_s += time.perf_counter() - t_save
             if stop.requested and not done:
                 raise ckpt.Interrupted(gen, store.run_dir, stop.signal_name)
     history = _history(chunks)
+    t_retrial = time.perf_counter()
     for thread in filter(None, warm):
         thread.join()
     fragility = retrial(cfg, np.asarray(state.best_genome), mx=retrial_mx)
+    retrial_s = time.perf_counter() - t_retrial
     if progress is not None:
         progress(fragility_line(float(state.best_fitness), int(state.best_generation), fragility))
     for line in instability_warnings(cfg, history, int(state.best_generation)):
         report(line)
     timing = {"wall_s": time.perf_counter() - t_start, "first_chunk_s": compile_s,
+              "checkpoint_s": save_s, "retrial_s": retrial_s,
               "backend": jax.default_backend(), "resumed_from": start if resume else None}
     return build_result(cfg, jax.device_get(state), history, fragility, timing)
 

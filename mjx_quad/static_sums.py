@@ -11,8 +11,15 @@ sums go, and the stages around them fuse (`benchmarks/RESULTS.md`, session 14).
 Inside `static_sums()`, a `segment_sum` whose segment ids are a numpy array is instead the sum
 of each segment's rows, added one after another in index order: the same sums (in a fixed order,
 so as deterministic, and equal up to rounding), as elementwise additions that XLA fuses into the
-neighbouring kernels. Anything else goes to JAX's `segment_sum`. The module patched is private
-to MJX: if it is not where this expects it, nothing is patched and `INSTALLED` is False.
+neighbouring kernels. Anything else goes to JAX's `segment_sum`.
+
+The same context makes MJX's `math.axis_angle_to_quat` (each hinge's rotation in `kinematics`,
+and the free joint's in `euler`) a concatenation instead of `jp.insert`: XLA compiles that insert
+as a scatter whose indices it cannot see are unique, which deterministic GPU ops rewrite as a
+sort, a scan and a scatter. The quaternion is the same to the bit.
+
+The modules patched are private to MJX: if they are not where this expects them, nothing is
+patched and `INSTALLED` is False.
 """
 
 from __future__ import annotations
@@ -53,6 +60,18 @@ def segment_sum(data, segment_ids, num_segments=None, *args, **kwargs):
     return jnp.stack(rows)
 
 
+def axis_angle_to_quat(axis, angle):
+    """MJX's `math.axis_angle_to_quat`, (cos(angle / 2), axis sin(angle / 2)); inside
+    `static_sums()` built by concatenation, not `jp.insert` (a scatter)."""
+    if _state.on and jnp.ndim(axis) == 1 and jnp.ndim(angle) == 0:
+        s, c = jnp.sin(angle * 0.5), jnp.cos(angle * 0.5)
+        return jnp.concatenate([jnp.reshape(c, (1,)), axis * s])
+    return _mjx_axis_angle_to_quat(axis, angle)
+
+
+_mjx_axis_angle_to_quat = None
+
+
 class _Ops:
     """`jax.ops`, with `segment_sum` above."""
 
@@ -72,14 +91,18 @@ class _Jax:
 
 
 def _install() -> bool:
+    global _mjx_axis_angle_to_quat
     try:
-        from mujoco.mjx._src import scan
+        from mujoco.mjx._src import math, scan
     except ImportError:
         return False
     if isinstance(scan.jax, _Jax):
         return True
-    if scan.jax is not jax or not callable(getattr(scan, "body_tree", None)):
+    if (scan.jax is not jax or not callable(getattr(scan, "body_tree", None))
+            or not callable(getattr(math, "axis_angle_to_quat", None))):
         return False
+    _mjx_axis_angle_to_quat = math.axis_angle_to_quat
+    math.axis_angle_to_quat = axis_angle_to_quat
     scan.jax = _Jax()
     return True
 

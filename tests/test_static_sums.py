@@ -124,3 +124,44 @@ def test_tracing_settings_are_per_thread_and_restored():
             t.join()
             raise RuntimeError
     assert (s.on, s.mode) == (False, None) and seen == [(False, None)]
+
+
+def _loose_scatters(jaxpr) -> list:
+    """Output shapes of the scatters not marked unique (which deterministic GPU ops sort)."""
+    out = []
+    for e in jaxpr.eqns:
+        for p in e.params.values():
+            for q in p if isinstance(p, (list, tuple)) else [p]:
+                if hasattr(q, "eqns"):
+                    out += _loose_scatters(q)
+                elif hasattr(q, "jaxpr") and hasattr(q.jaxpr, "eqns"):
+                    out += _loose_scatters(q.jaxpr)
+        if e.primitive.name == "scatter" and not e.params["unique_indices"]:
+            out.append(e.outvars[0].aval.shape)
+    return out
+
+
+def test_quaternions_by_concatenation(states, monkeypatch):
+    """Inside the context MJX's `axis_angle_to_quat` is the same quaternion to the bit with no
+    scatter; the step is the same to the bit as with MJX's own, and its hinge and free-joint
+    quaternion scatters (batched, rank 3) are gone."""
+    from mujoco.mjx._src import math
+    axis, angles = jnp.asarray([0.0, 0.6, 0.8]), jnp.linspace(-3.0, 3.0, 9)
+    quats = jax.vmap(lambda a: math.axis_angle_to_quat(axis, a))
+    want = np.asarray(jax.jit(quats)(angles))
+    with static_sums.static_sums():   # new functions: a trace is cached by function
+        got = np.asarray(jax.jit(jax.vmap(lambda a: math.axis_angle_to_quat(axis, a)))(angles))
+        fresh = jax.vmap(lambda a: math.axis_angle_to_quat(axis, a))
+        assert _loose_scatters(jax.make_jaxpr(fresh)(angles).jaxpr) == []
+    assert len(_loose_scatters(jax.make_jaxpr(quats)(angles).jaxpr)) >= 1   # MJX's: a scatter
+    np.testing.assert_array_equal(got, want)
+    mx, s = states
+    ours = _program(mx, True)
+    batched = [x for x in _loose_scatters(jax.make_jaxpr(ours)(s).jaxpr) if len(x) == 3]
+    a = ours(s)
+    monkeypatch.setattr(math, "axis_angle_to_quat", static_sums._mjx_axis_angle_to_quat)
+    theirs = _program(mx, True)
+    assert len([x for x in _loose_scatters(jax.make_jaxpr(theirs)(s).jaxpr) if len(x) == 3]) >= 4
+    assert batched == []
+    for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(theirs(s))):
+        np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
