@@ -18,6 +18,12 @@ and the free joint's in `euler`) a concatenation instead of `jp.insert`: XLA com
 as a scatter whose indices it cannot see are unique, which deterministic GPU ops rewrite as a
 sort, a scan and a scatter. The quaternion is the same to the bit.
 
+And it computes MJX's `smooth.transmission` from the model's indices when every actuator drives
+a hinge or slide joint directly (this body's case): each length is the joint's position times
+the gear, each moment row the gear at the joint's dof. MJX writes those rows with a scatter
+whose indices are traced (a sort, a scan and a scatter again, every step, for numbers that are
+the same every step). The lengths and moments are the same to the bit.
+
 The modules patched are private to MJX: if they are not where this expects them, nothing is
 patched and `INSTALLED` is False.
 """
@@ -72,6 +78,45 @@ def axis_angle_to_quat(axis, angle):
 _mjx_axis_angle_to_quat = None
 
 
+def _joint_actuators(m):
+    """(qpos addresses, dof addresses) of the actuators' joints when every actuator has a joint
+    transmission on a hinge or slide joint; else None."""
+    from mujoco.mjx._src.types import JointType, TrnType
+    if not m.nu or not isinstance(m.actuator_trnid, np.ndarray):
+        return None
+    jnt = m.actuator_trnid[:, 0]
+    direct = np.isin(m.actuator_trntype, (TrnType.JOINT, TrnType.JOINTINPARENT))
+    if not direct.all() or not np.isin(m.jnt_type[jnt], (JointType.HINGE, JointType.SLIDE)).all():
+        return None
+    return m.jnt_qposadr[jnt], m.jnt_dofadr[jnt]
+
+
+def _rows(x, idx: np.ndarray):
+    """`x[idx]` for static indices, as a slice when they are consecutive."""
+    if idx.size and np.array_equal(idx, np.arange(idx[0], idx[0] + idx.size)):
+        return x[int(idx[0]):int(idx[0]) + idx.size]
+    return x[idx]
+
+
+def transmission(m, d):
+    """MJX's `smooth.transmission`; inside `static_sums()`, for actuators that all drive hinge or
+    slide joints directly, the same lengths and moments from static indices, without a
+    scatter."""
+    joints = _joint_actuators(m) if _state.on else None
+    if joints is None:
+        return _mjx_transmission(m, d)
+    qadr, dof = joints
+    gear = m.actuator_gear[:, 0]
+    onehot = np.zeros((m.nu, m.nv), bool)
+    onehot[np.arange(m.nu), dof] = True
+    moment = jnp.where(onehot, gear[:, None], jnp.zeros((), d.qpos.dtype))
+    return d.tree_replace({"actuator_length": _rows(d.qpos, qadr) * gear,
+                           "_impl.actuator_moment": moment})
+
+
+_mjx_transmission = None
+
+
 class _Ops:
     """`jax.ops`, with `segment_sum` above."""
 
@@ -91,18 +136,19 @@ class _Jax:
 
 
 def _install() -> bool:
-    global _mjx_axis_angle_to_quat
+    global _mjx_axis_angle_to_quat, _mjx_transmission
     try:
-        from mujoco.mjx._src import math, scan
+        from mujoco.mjx._src import math, scan, smooth
     except ImportError:
         return False
     if isinstance(scan.jax, _Jax):
         return True
     if (scan.jax is not jax or not callable(getattr(scan, "body_tree", None))
-            or not callable(getattr(math, "axis_angle_to_quat", None))):
+            or not callable(getattr(math, "axis_angle_to_quat", None))
+            or not callable(getattr(smooth, "transmission", None))):
         return False
-    _mjx_axis_angle_to_quat = math.axis_angle_to_quat
-    math.axis_angle_to_quat = axis_angle_to_quat
+    _mjx_axis_angle_to_quat, _mjx_transmission = math.axis_angle_to_quat, smooth.transmission
+    math.axis_angle_to_quat, smooth.transmission = axis_angle_to_quat, transmission
     scan.jax = _Jax()
     return True
 

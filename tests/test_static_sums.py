@@ -165,3 +165,24 @@ def test_quaternions_by_concatenation(states, monkeypatch):
     assert batched == []
     for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(theirs(s))):
         np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
+
+
+def test_transmission_from_static_indices(states):
+    """Inside the context, MJX's transmission for joint actuators: the same lengths and moments
+    to the bit (joints at random angles), with no scatter; other transmissions go to MJX's."""
+    from mujoco.mjx._src.types import TrnType
+    mx, s = states
+    angles = np.random.default_rng(3).uniform(-1, 1, (s.qpos.shape[0], mx.nq - 7))
+    s = s.replace(qpos=s.qpos.at[:, 7:].set(jnp.asarray(angles, jnp.float32)))
+    out = lambda d: (d.actuator_length, d._impl.actuator_moment)
+    want = jax.vmap(lambda d: out(static_sums._mjx_transmission(mx, d)))(s)
+    with static_sums.static_sums():
+        fresh = jax.vmap(lambda d: out(static_sums.transmission(mx, d)))
+        got = jax.jit(fresh)(s)
+        assert "scatter" not in str(jax.make_jaxpr(fresh)(s))
+    assert np.abs(np.asarray(got[0])).max() > 0.1
+    for x, y in zip(got, want):
+        np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
+    assert static_sums._joint_actuators(mx) is not None
+    sites = mx.replace(actuator_trntype=np.full(mx.nu, TrnType.SITE))
+    assert static_sums._joint_actuators(sites) is None
