@@ -132,16 +132,28 @@ def run_chunks(run: Callable, state, params, first: int, last: int,
                dispatched: Callable[[], None] | None = None):
     """The impure loop's core, shared by `evolve` and `sweep.evolve_runs`: runs chunks
     `first..last-1` of the jitted chunk program `run`, yielding (chunk index, state, the chunk's
-    metrics on the host, seconds it took) after each. `dispatched()` is called once, when the
-    first chunk has been compiled and handed to the device, before waiting for it: the moment
-    from which the host is idle."""
+    metrics on the host, seconds since the chunk before it finished) after each.
+
+    Pipelined: chunk c+1 is handed to the device before chunk c is yielded, so the caller's work
+    on chunk c (progress, a checkpoint: 0.4 s each on a GPU machine) overlaps the device's work
+    on chunk c+1 instead of adding to it. The results are the same; a caller that stops after
+    chunk c leaves chunk c+1's result unused. `dispatched()` is called once, when the first
+    chunk has been compiled and handed to the device, before waiting for it: the moment from
+    which the host is idle."""
+    if first >= last:
+        return
+    t0 = time.perf_counter()
+    pending = run(state, params)
+    if dispatched is not None:
+        dispatched()
     for c in range(first, last):
-        t0 = time.perf_counter()
-        state, metrics = run(state, params)
-        if dispatched is not None and c == first:
-            dispatched()
+        state, metrics = pending
+        if c + 1 < last:
+            pending = run(state, params)
         metrics = jax.device_get(metrics)
-        yield c, state, metrics, time.perf_counter() - t0
+        t1 = time.perf_counter()
+        yield c, state, metrics, t1 - t0
+        t0 = t1
 
 
 def checkpoint_period(cfg: Config, length: int) -> int:

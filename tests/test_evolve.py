@@ -61,7 +61,8 @@ def test_retrial_and_evaluate_check_their_arguments():
 
 def test_run_chunks_reports_the_first_dispatch_once():
     """`dispatched` (where `evolve` starts the re-trials' compile) runs once, after the first
-    chunk's call returned and before the loop waits for it, and not again for later chunks."""
+    chunk's call returned and before the loop waits for it, and not again for later chunks; the
+    next chunk is dispatched before a chunk is handed out (the caller's checkpoint overlaps it)."""
     events = []
 
     def run(state, params):
@@ -71,8 +72,10 @@ def test_run_chunks_reports_the_first_dispatch_once():
     loop = evolve_mod.run_chunks(run, 0, None, 2, 5, dispatched=lambda: events.append("go"))
     for c, state, metrics, _ in loop:
         events.append(("chunk", c))
-    assert events == [("run", 0), "go", ("chunk", 2), ("run", 1), ("chunk", 3), ("run", 2),
+    # pipelined: each chunk is dispatched before the one before it is handed out
+    assert events == [("run", 0), "go", ("run", 1), ("chunk", 2), ("run", 2), ("chunk", 3),
                       ("chunk", 4)]
+    assert list(evolve_mod.run_chunks(run, 0, None, 3, 3)) == []
 
 
 def test_precompile_serves_the_later_call(caplog):
