@@ -128,30 +128,35 @@ def make_chunk(cfg: Config, mx, length: int) -> Callable:
     return run
 
 
+OVERLAP_S = 10.0   # chunks shorter than this run on while the host saves the one before
+
+
 def run_chunks(run: Callable, state, params, first: int, last: int,
-               dispatched: Callable[[], None] | None = None):
+               dispatched: Callable[[], None] | None = None, overlap_s: float | None = None):
     """The impure loop's core, shared by `evolve` and `sweep.evolve_runs`: runs chunks
     `first..last-1` of the jitted chunk program `run`, yielding (chunk index, state, the chunk's
-    metrics on the host, seconds since the chunk before it finished) after each.
+    metrics on the host, seconds from its dispatch until its metrics were back) after each.
 
-    Pipelined: chunk c+1 is handed to the device before chunk c is yielded, so the caller's work
-    on chunk c (progress, a checkpoint: 0.4 s each on a GPU machine) overlaps the device's work
-    on chunk c+1 instead of adding to it. The results are the same; a caller that stops after
-    chunk c leaves chunk c+1's result unused. `dispatched()` is called once, when the first
-    chunk has been compiled and handed to the device, before waiting for it: the moment from
-    which the host is idle."""
-    if first >= last:
-        return
+    With `overlap_s`, after a chunk that took less than that, the next chunk is handed to the
+    device before this one is yielded, so the caller's work on it (progress, a checkpoint: 0.4 s
+    each on a GPU machine) overlaps the device's work instead of adding to it. The results are
+    the same. A caller that stops then leaves one chunk running, which the process waits for
+    when it exits: hence the bound. `dispatched()` is called once, when the first chunk has been
+    compiled and handed to the device, before waiting for it: the moment from which the host is
+    idle."""
+    pending = None
     t0 = time.perf_counter()
-    pending = run(state, params)
-    if dispatched is not None:
-        dispatched()
     for c in range(first, last):
-        state, metrics = pending
-        if c + 1 < last:
+        if pending is None:
+            t0 = time.perf_counter()
             pending = run(state, params)
+            if dispatched is not None and c == first:
+                dispatched()
+        (state, metrics), pending = pending, None
         metrics = jax.device_get(metrics)
         t1 = time.perf_counter()
+        if overlap_s is not None and t1 - t0 < overlap_s and c + 1 < last:
+            pending = run(state, params)
         yield c, state, metrics, t1 - t0
         t0 = t1
 
@@ -213,8 +218,9 @@ def evolve(cfg: Config, *, progress: Callable[[str], None] | None = print, mj_mo
         n_chunks, compile_s, save_s = cfg.generations // length, None, 0.0
         warm = []   # the re-trials compile once the first chunk runs (not beside its compile)
         start_retrials = lambda: warm.append(_precompile_retrials(cfg, retrial_mx))
+        overlap = OVERLAP_S if _host_idle_while_running() else None
         for c, state, metrics, dt in run_chunks(run, state, params, start // length, n_chunks,
-                                                dispatched=start_retrials):
+                                                dispatched=start_retrials, overlap_s=overlap):
             compile_s = dt if compile_s is None else compile_s
             chunks.append(metrics)
             gen = (c + 1) * length

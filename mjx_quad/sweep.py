@@ -231,8 +231,9 @@ def evolve_runs(configs: Sequence[Config], progress: Callable[[str], None] | Non
                     states, metrics_list, start = _restore_group(store, base, states, meta,
                                                                  sharding, say)
                     say(f"{where}: resumed from generation {start}")
-                for c, states, metrics, dt in evolution.run_chunks(compiled, states, params,
-                                                                   start // length, n_chunks):
+                overlap = evolution.OVERLAP_S if evolution._host_idle_while_running() else None
+                for c, states, metrics, dt in evolution.run_chunks(
+                        compiled, states, params, start // length, n_chunks, overlap_s=overlap):
                     metrics_list.append(metrics)
                     gen = (c + 1) * length
                     if progress is not None:

@@ -187,6 +187,24 @@ def test_resume_from_each_checkpoint_is_the_same_run(ck_run, tmp_path, step):
     assert_same_run(result, again)
 
 
+def test_sigint_with_the_next_chunk_in_flight(ck_run, tmp_path, monkeypatch):
+    """As on a GPU, where the next chunk runs while the host saves one: a SIGINT during the
+    progress line of generation 4 saves generation 4 and stops with chunk 3 in flight; resuming
+    gives the same run as never stopping."""
+    from mjx_quad import evolution
+    monkeypatch.setattr(evolution, "_host_idle_while_running", lambda: True)
+    run = tmp_path / "run"
+
+    def progress(line):
+        if line.startswith("gen    4/"):
+            signal.raise_signal(signal.SIGINT)
+
+    with pytest.raises(ckpt.Interrupted) as stopped:
+        evolve(CK, progress=progress, checkpoint_dir=run)
+    assert stopped.value.step == 4 and ckpt.list_steps(run)[-1] == 4
+    assert_same_run(ck_run[0], evolve(CK, progress=None, resume=run))
+
+
 def test_damaged_newest_checkpoint_is_reported_and_the_previous_used(ck_run, tmp_path):
     result, d, _ = ck_run
     run = tmp_path / "run"

@@ -59,23 +59,27 @@ def test_retrial_and_evaluate_check_their_arguments():
         Config(trial_seconds=2e7)
 
 
-def test_run_chunks_reports_the_first_dispatch_once():
+def test_run_chunks_dispatch_order():
     """`dispatched` (where `evolve` starts the re-trials' compile) runs once, after the first
-    chunk's call returned and before the loop waits for it, and not again for later chunks; the
-    next chunk is dispatched before a chunk is handed out (the caller's checkpoint overlaps it)."""
-    events = []
+    chunk's call returned and before the loop waits for it. Without `overlap_s` each chunk is
+    dispatched after the one before it was handed out; with it (short chunks), before."""
+    for overlap, want in ((None, [("run", 0), "go", ("chunk", 2), ("run", 1), ("chunk", 3),
+                                  ("run", 2), ("chunk", 4)]),
+                          (60.0, [("run", 0), "go", ("run", 1), ("chunk", 2), ("run", 2),
+                                  ("chunk", 3), ("chunk", 4)])):
+        events = []
 
-    def run(state, params):
-        events.append(("run", state))
-        return state + 1, {"m": jnp.float32(state)}
+        def run(state, params):
+            events.append(("run", state))
+            return state + 1, {"m": jnp.float32(state)}
 
-    loop = evolve_mod.run_chunks(run, 0, None, 2, 5, dispatched=lambda: events.append("go"))
-    for c, state, metrics, _ in loop:
-        events.append(("chunk", c))
-    # pipelined: each chunk is dispatched before the one before it is handed out
-    assert events == [("run", 0), "go", ("run", 1), ("chunk", 2), ("run", 2), ("chunk", 3),
-                      ("chunk", 4)]
-    assert list(evolve_mod.run_chunks(run, 0, None, 3, 3)) == []
+        loop = evolve_mod.run_chunks(run, 0, None, 2, 5, dispatched=lambda: events.append("go"),
+                                     overlap_s=overlap)
+        for c, state, metrics, _ in loop:
+            events.append(("chunk", c))
+            assert state == c - 1 and float(metrics["m"]) == c - 2
+        assert events == want, overlap
+    assert list(evolve_mod.run_chunks(run, 0, None, 3, 3, overlap_s=60.0)) == []
 
 
 def test_precompile_serves_the_later_call(caplog):
