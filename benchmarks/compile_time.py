@@ -9,7 +9,8 @@ history).
         --variants default llvm_par:xla_gpu_enable_llvm_module_compilation_parallelism=true
 
 A variant is NAME or NAME:KEY=VALUE[,KEY=VALUE...] (a list value as KEY=A,B,C); `default` is
-XLA's settings. The options go
+XLA's settings. The first variant also pays the process's one-off costs (its first trace of
+MJX): list `default` first and again at the end to see them. The options go
 to the program as `compiler_options` (`xla.extra_options`); XLA refuses one it does not know.
 """
 
@@ -60,7 +61,7 @@ def measure(cfg, opts: dict) -> dict:
     chunks = cfg.generations // length
     steady = t4 - t3
     return {"lower": t1 - t0, "compile": t2 - t1, "first": t3 - t2, "steady": steady,
-            "ms_step": 1e3 * steady / (length * cfg.trials * cfg.steps),
+            "ms_step": 1e3 * steady / (length * cfg.steps),   # the trials run as one batch
             "paper": (t1 - t0) + (t2 - t1) + (t3 - t2) + (chunks - 1) * steady,
             "best": float(m["best"][-1])}
 

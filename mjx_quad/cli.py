@@ -163,9 +163,11 @@ def _evolve(args) -> int:
         raise Interrupted(checkpoint.list_steps(out)[-1], out, "SIGINT") from None
     result.save(out)
     t = result.timing
+    first = ("no chunk left to run" if t["first_chunk_s"] is None
+             else f"first chunk {t['first_chunk_s']:.1f} s with its compile")
     print(f"wrote {out}  (best distance {result.history['best_distance'].max():.3f} m, "
-          f"{t['wall_s']:.0f} s: first chunk {t['first_chunk_s'] or 0:.1f} s with its compile, "
-          f"checkpoints {t['checkpoint_s']:.1f} s, re-trials {t['retrial_s']:.1f} s)")
+          f"{t['wall_s']:.0f} s: {first}, checkpoints {t['checkpoint_s']:.1f} s, "
+          f"re-trials {t['retrial_s']:.1f} s)")
     return 0
 
 

@@ -135,7 +135,9 @@ def run_chunks(run: Callable, state, params, first: int, last: int,
                dispatched: Callable[[], None] | None = None, overlap_s: float | None = None):
     """The impure loop's core, shared by `evolve` and `sweep.evolve_runs`: runs chunks
     `first..last-1` of the jitted chunk program `run`, yielding (chunk index, state, the chunk's
-    metrics on the host, seconds from its dispatch until its metrics were back) after each.
+    metrics on the host, seconds from its dispatch until the loop collected its metrics) after
+    each. (With overlap, that includes any of the caller's work on the chunk before that
+    outlasted the device's work on this one.)
 
     With `overlap_s`, after a chunk that took less than that, the next chunk is handed to the
     device before this one is yielded, so the caller's work on it (progress, a checkpoint: 0.4 s

@@ -22,7 +22,8 @@ And it computes MJX's `smooth.transmission` from the model's indices when every 
 a hinge or slide joint directly (this body's case): each length is the joint's position times
 the gear, each moment row the gear at the joint's dof. MJX writes those rows with a scatter
 whose indices are traced (a sort, a scan and a scatter again, every step, for numbers that are
-the same every step). The lengths and moments are the same to the bit.
+the same every step). The lengths and moments are the same to the bit (float32, as the
+package runs).
 
 The modules patched are private to MJX: if they are not where this expects them, nothing is
 patched and `INSTALLED` is False.
@@ -81,8 +82,8 @@ _mjx_axis_angle_to_quat = None
 def _joint_actuators(m):
     """(qpos addresses, dof addresses) of the actuators' joints when every actuator has a joint
     transmission on a hinge or slide joint; else None."""
-    from mujoco.mjx._src.types import JointType, TrnType
-    if not m.nu or not isinstance(m.actuator_trnid, np.ndarray):
+    from mujoco.mjx._src.types import Impl, JointType, TrnType
+    if m.impl != Impl.JAX or not m.nu or not isinstance(m.actuator_trnid, np.ndarray):
         return None
     jnt = m.actuator_trnid[:, 0]
     direct = np.isin(m.actuator_trntype, (TrnType.JOINT, TrnType.JOINTINPARENT))

@@ -184,6 +184,7 @@ def test_resume_from_each_checkpoint_is_the_same_run(ck_run, tmp_path, step):
     assert lines[0].startswith(f"resumed from generation {step}")
     assert sum(line.startswith("gen") for line in lines) == (CK.generations - step) // 2
     assert again.timing["resumed_from"] == step
+    assert (again.timing["first_chunk_s"] is None) == (step == CK.generations)   # none left
     assert_same_run(result, again)
 
 
@@ -193,14 +194,23 @@ def test_sigint_with_the_next_chunk_in_flight(ck_run, tmp_path, monkeypatch):
     gives the same run as never stopping."""
     from mjx_quad import evolution
     monkeypatch.setattr(evolution, "_host_idle_while_running", lambda: True)
+    monkeypatch.setattr(evolution, "_precompile_retrials", lambda *a: None)   # not needed here
+    real, dispatches, in_flight = evolution.run_chunks, [], []
+
+    def counting(run, *args, **kwargs):
+        return real(lambda *a: dispatches.append(1) or run(*a), *args, **kwargs)
+
+    monkeypatch.setattr(evolution, "run_chunks", counting)
     run = tmp_path / "run"
 
     def progress(line):
         if line.startswith("gen    4/"):
+            in_flight.append(len(dispatches))
             signal.raise_signal(signal.SIGINT)
 
     with pytest.raises(ckpt.Interrupted) as stopped:
         evolve(CK, progress=progress, checkpoint_dir=run)
+    assert in_flight == [3]   # chunks 1 and 2 done, chunk 3 dispatched: it ran during the save
     assert stopped.value.step == 4 and ckpt.list_steps(run)[-1] == 4
     assert_same_run(ck_run[0], evolve(CK, progress=None, resume=run))
 

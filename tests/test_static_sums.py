@@ -186,3 +186,49 @@ def test_transmission_from_static_indices(states):
     assert static_sums._joint_actuators(mx) is not None
     sites = mx.replace(actuator_trntype=np.full(mx.nu, TrnType.SITE))
     assert static_sums._joint_actuators(sites) is None
+
+
+_ACTUATED = """
+<mujoco>
+  <worldbody>
+    <body><freejoint/><geom size="0.1"/>
+      <body pos="0 0 0.2"><joint name="h1" axis="0 1 0"/><geom size="0.05"/>
+        <body pos="0 0 0.2"><joint name="s1" type="slide" axis="1 0 0"/><geom size="0.05"/>
+          <site name="tip"/></body></body>
+      <body pos="0 0.2 0"><joint name="h2" axis="1 0 0"/><geom size="0.05"/></body>
+    </body>
+  </worldbody>
+  <actuator>
+    <velocity joint="s1" gear="2.7 3 0 0 0 0" kv="1"/>
+    <motor joint="h1" gear="-1.3"/>
+    <general jointinparent="h2" gear="0.77"/>
+    <motor joint="h1" gear="5.1"/>
+    SITE
+  </actuator>
+</mujoco>
+"""
+
+
+@pytest.mark.parametrize("site", [False, True])
+def test_transmission_of_other_joint_actuators(site):
+    """Slide and hinge joints, a joint-in-parent actuator, gears other than 1 (and a second gear
+    column), two actuators on one joint, joints out of order: MJX's lengths and moments to the
+    bit. With a site actuator among them it is MJX's own transmission that runs."""
+    import mujoco
+    from mujoco import mjx
+    xml = _ACTUATED.replace("SITE", '<motor site="tip" gear="0 0 1 0 0 0"/>' if site else "")
+    mx = mjx.put_model(mujoco.MjModel.from_xml_string(xml))
+    d0 = mjx.make_data(mx)
+    qpos = np.tile(np.asarray(d0.qpos), (4, 1))
+    qpos[:, 7:] = np.random.default_rng(5).uniform(-1, 1, (4, mx.nq - 7))
+    ds = jax.vmap(lambda q: mjx.kinematics(mx, d0.replace(qpos=q)))(jnp.asarray(qpos, jnp.float32))
+    out = lambda d: (d.actuator_length, d._impl.actuator_moment)
+    want = jax.vmap(lambda d: out(static_sums._mjx_transmission(mx, d)))(ds)
+    with static_sums.static_sums():
+        fresh = jax.vmap(lambda d: out(static_sums.transmission(mx, d)))
+        got = jax.jit(fresh)(ds)
+        assert ("scatter" in str(jax.make_jaxpr(fresh)(ds))) == site   # MJX's: a scatter
+    assert (static_sums._joint_actuators(mx) is None) == site
+    assert np.abs(np.asarray(got[0])).max() > 0.1
+    for x, y in zip(got, want):
+        np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
