@@ -128,7 +128,7 @@ def make_chunk(cfg: Config, mx, length: int) -> Callable:
     return run
 
 
-OVERLAP_S = 10.0   # chunks shorter than this run on while the host saves the one before
+OVERLAP_S = 10.0   # after a chunk shorter than this, a GPU runs the next while the host saves it
 
 
 def run_chunks(run: Callable, state, params, first: int, last: int,
@@ -146,8 +146,7 @@ def run_chunks(run: Callable, state, params, first: int, last: int,
     when it exits: hence the bound. `dispatched()` is called once, when the first chunk has been
     compiled and handed to the device, before waiting for it: the moment from which the host is
     idle."""
-    pending = None
-    t0 = time.perf_counter()
+    pending, t0 = None, 0.0
     for c in range(first, last):
         if pending is None:
             t0 = time.perf_counter()
