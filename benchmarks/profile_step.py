@@ -17,6 +17,8 @@ Variants, in one process (XLA flags such as command buffers need a process each)
             (`fused_newton="gradient"`, `mjx_quad.newton.update_gradient`)
   solver    exact, with the whole Newton solver as one kernel a robot (`fused_newton=True`)
   sums      solver, with MJX's sums up the body tree as additions (`static_sums=True`)
+  takes     sums, with MJX's constant-index gathers in its scans as static slices
+            (`static_sums.static_takes`, experimental and off everywhere else)
 Any of them with "+cc" (e.g. `exact+cc`): compiled with XLA's CUDA-graph scheduling mode
 CONCURRENT, so independent kernels of the step's graphs may run at once (XLA's default, LHS, runs
 them one after another); the same program otherwise.
@@ -44,7 +46,7 @@ sys.path.insert(0, str(ROOT / "benchmarks"))
 import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 
-from mjx_quad import Config, rollout, xla  # noqa: E402
+from mjx_quad import Config, rollout, static_sums, xla  # noqa: E402
 from mjx_quad.cli import parse_assignments  # noqa: E402
 from mjx_quad.config import TIMESTEP  # noqa: E402
 from mujoco import mjx  # noqa: E402  (after mjx_quad, which hides MJX's Warp notice)
@@ -65,6 +67,7 @@ SETTINGS = {
     "sums": {"unroll_solver": True, "line_search": "exact", "fused_newton": True,
              "static_sums": True},
 }
+SETTINGS["takes"] = SETTINGS["sums"]   # and `static_sums.static_takes()` (experimental)
 VARIANTS = tuple(SETTINGS)
 CONCURRENT = {"xla_gpu_command_buffer_scheduling_mode": "CONCURRENT"}
 
@@ -151,7 +154,8 @@ def busy_ns(events) -> float:
 
 def variant(cfg, name, batch, steps, top):
     base, _, mode = name.partition("+")
-    with xla.extra_options(**(CONCURRENT if mode == "cc" else {})):
+    with xla.extra_options(**(CONCURRENT if mode == "cc" else {})), \
+            static_sums.static_takes(base == "takes"):
         return _variant(cfg, base, name, batch, steps, top)
 
 

@@ -37,7 +37,7 @@ import numpy as np
 
 from mjx_quad import tracing
 
-_state = tracing.Settings(on=False)
+_state = tracing.Settings(on=False, takes=False)
 
 
 def static_sums(on: bool = True):
@@ -118,6 +118,38 @@ def transmission(m, d):
 _mjx_transmission = None
 
 
+def static_takes(on: bool = True):
+    """Experimental, off everywhere (for an A/B on a GPU: `benchmarks/profile_step.py`'s `takes`
+    variant): inside this context and `static_sums()`, MJX's scans take each group's rows with
+    static slices and one concatenation, not a gather of constant indices (on a GPU its own
+    kernel in each stage). The same rows; XLA may fuse around them differently, so a value can
+    change by rounding (CPU: `subtree_com` by 2e-9, a step's positions, velocities and
+    accelerations the same to the bit)."""
+    return _state.set(takes=bool(on))
+
+
+def take(obj, idx: np.ndarray):
+    """MJX's `scan._take` (rows `idx` of each leaf, indices wrapping); with `static_takes` on,
+    slices of consecutive runs of `idx`, concatenated."""
+    if not (_state.on and _state.takes) or isinstance(obj, np.ndarray):
+        return _mjx_take(obj, idx)
+    flat = np.asarray(idx).reshape(-1)
+
+    def rows(x):
+        if not x.shape[0]:
+            return x
+        at = flat % x.shape[0]
+        cuts = np.flatnonzero(np.diff(at) != 1) + 1
+        parts = [x[int(r[0]):int(r[-1]) + 1] for r in np.split(at, cuts) if r.size]
+        out = jnp.concatenate(parts) if len(parts) > 1 else (parts[0] if parts else x[:0])
+        return out.reshape(np.shape(idx) + x.shape[1:])
+
+    return jax.tree_util.tree_map(rows, obj)
+
+
+_mjx_take = None
+
+
 class _Ops:
     """`jax.ops`, with `segment_sum` above."""
 
@@ -137,7 +169,7 @@ class _Jax:
 
 
 def _install() -> bool:
-    global _mjx_axis_angle_to_quat, _mjx_transmission
+    global _mjx_axis_angle_to_quat, _mjx_transmission, _mjx_take
     try:
         from mujoco.mjx._src import math, scan, smooth
     except ImportError:
@@ -146,10 +178,12 @@ def _install() -> bool:
         return True
     if (scan.jax is not jax or not callable(getattr(scan, "body_tree", None))
             or not callable(getattr(math, "axis_angle_to_quat", None))
-            or not callable(getattr(smooth, "transmission", None))):
+            or not callable(getattr(smooth, "transmission", None))
+            or not callable(getattr(scan, "_take", None))):
         return False
     _mjx_axis_angle_to_quat, _mjx_transmission = math.axis_angle_to_quat, smooth.transmission
     math.axis_angle_to_quat, smooth.transmission = axis_angle_to_quat, transmission
+    _mjx_take, scan._take = scan._take, take
     scan.jax = _Jax()
     return True
 

@@ -232,3 +232,29 @@ def test_transmission_of_other_joint_actuators(site):
     assert np.abs(np.asarray(got[0])).max() > 0.1
     for x, y in zip(got, want):
         np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
+
+
+def test_static_takes_are_mjx_takes(states):
+    """`static_takes` (experimental, for a GPU A/B): MJX's `_take` for consecutive, scattered,
+    wrapping, repeated, 2-D and empty indices, to the bit; the step then has fewer gathers and
+    the same positions, velocities and accelerations (to rounding)."""
+    x = {"a": jnp.arange(21.0).reshape(7, 3), "b": jnp.arange(7.0)}
+    for idx in ([1, 2, 3], [0, 2, 3, 4, 6], [-1, 0, 5], [[1, 2], [4, 5], [6, 0]], [3, 3, 8], []):
+        idx = np.asarray(idx, int)
+        want = static_sums._mjx_take(x, idx)
+        with static_sums.static_sums(), static_sums.static_takes():
+            got = static_sums.take(x, idx)
+        for k in x:
+            assert got[k].shape == want[k].shape, idx
+            np.testing.assert_array_equal(np.asarray(got[k]), np.asarray(want[k]))
+    mx, s = states
+    gathers = lambda f: str(jax.make_jaxpr(f)(s)).count(" gather[")
+    plain = jax.vmap(lambda d: solver_loop.step(mx, d, sums=True))
+    a, n_plain = jax.jit(plain)(s), gathers(plain)
+    with static_sums.static_takes():
+        sliced = jax.vmap(lambda d: solver_loop.step(mx, d, sums=True))
+        b, n_sliced = jax.jit(sliced)(s), gathers(sliced)
+    assert n_sliced < n_plain - 30
+    for k in ("qpos", "qvel", "qacc"):
+        u, v = np.asarray(getattr(a, k)), np.asarray(getattr(b, k))
+        np.testing.assert_allclose(v, u, rtol=1e-6, atol=1e-6 * np.abs(u).max())
