@@ -141,7 +141,8 @@ def take(obj, idx: np.ndarray):
         at = flat % x.shape[0]
         cuts = np.flatnonzero(np.diff(at) != 1) + 1
         parts = [x[int(r[0]):int(r[-1]) + 1] for r in np.split(at, cuts) if r.size]
-        out = jnp.concatenate(parts) if len(parts) > 1 else (parts[0] if parts else x[:0])
+        cat = np.concatenate if isinstance(x, np.ndarray) else jnp.concatenate   # static stays
+        out = cat(parts) if len(parts) > 1 else (parts[0] if parts else x[:0])
         return out.reshape(np.shape(idx) + x.shape[1:])
 
     return jax.tree_util.tree_map(rows, obj)

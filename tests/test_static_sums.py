@@ -238,12 +238,13 @@ def test_static_takes_are_mjx_takes(states):
     """`static_takes` (experimental, for a GPU A/B): MJX's `_take` for consecutive, scattered,
     wrapping, repeated, 2-D and empty indices, to the bit; the step then has fewer gathers and
     the same positions, velocities and accelerations (to rounding)."""
-    x = {"a": jnp.arange(21.0).reshape(7, 3), "b": jnp.arange(7.0)}
+    x = {"a": jnp.arange(21.0).reshape(7, 3), "b": jnp.arange(7.0), "c": np.arange(7)}
     for idx in ([1, 2, 3], [0, 2, 3, 4, 6], [-1, 0, 5], [[1, 2], [4, 5], [6, 0]], [3, 3, 8], []):
         idx = np.asarray(idx, int)
         want = static_sums._mjx_take(x, idx)
         with static_sums.static_sums(), static_sums.static_takes():
             got = static_sums.take(x, idx)
+        assert isinstance(got["c"], np.ndarray)   # a static leaf stays static
         for k in x:
             assert got[k].shape == want[k].shape, idx
             np.testing.assert_array_equal(np.asarray(got[k]), np.asarray(want[k]))
