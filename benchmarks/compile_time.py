@@ -25,7 +25,7 @@ sys.path.insert(0, str(ROOT))
 import jax  # noqa: E402
 
 from mjx_quad import config as config_mod, evolution, rollout, xla  # noqa: E402
-from mjx_quad.cli import parse_assignments, parse_value  # noqa: E402
+from mjx_quad.cli import parse_assignments  # noqa: E402
 
 
 def parse_variant(text: str) -> tuple[str, dict]:
@@ -36,11 +36,7 @@ def parse_variant(text: str) -> tuple[str, dict]:
             items.append(item)
         else:   # a list value: KEY=A,B,C
             items[-1] += "," + item
-    out = {}
-    for item in items:
-        k, _, v = item.partition("=")
-        out[k.strip()] = parse_value(v.strip())
-    return name, out
+    return name, parse_assignments(items)
 
 
 def measure(cfg, opts: dict) -> dict:

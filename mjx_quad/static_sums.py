@@ -93,10 +93,16 @@ def _joint_actuators(m):
 
 
 def _rows(x, idx: np.ndarray):
-    """`x[idx]` for static indices, as a slice when they are consecutive."""
-    if idx.size and np.array_equal(idx, np.arange(idx[0], idx[0] + idx.size)):
-        return x[int(idx[0]):int(idx[0]) + idx.size]
-    return x[idx]
+    """Rows `idx` (static, wrapping as MJX's takes do) of `x`, shaped `idx.shape + x.shape[1:]`:
+    a slice for each run of consecutive indices, concatenated; no gather."""
+    if not x.shape[0]:
+        return x
+    at = np.asarray(idx).reshape(-1) % x.shape[0]
+    cuts = np.flatnonzero(np.diff(at) != 1) + 1
+    parts = [x[int(r[0]):int(r[-1]) + 1] for r in np.split(at, cuts) if r.size]
+    cat = np.concatenate if isinstance(x, np.ndarray) else jnp.concatenate   # static stays
+    out = cat(parts) if len(parts) > 1 else (parts[0] if parts else x[:0])
+    return out.reshape(np.shape(idx) + x.shape[1:])
 
 
 def transmission(m, d):
@@ -133,19 +139,7 @@ def take(obj, idx: np.ndarray):
     slices of consecutive runs of `idx`, concatenated."""
     if not (_state.on and _state.takes) or isinstance(obj, np.ndarray):
         return _mjx_take(obj, idx)
-    flat = np.asarray(idx).reshape(-1)
-
-    def rows(x):
-        if not x.shape[0]:
-            return x
-        at = flat % x.shape[0]
-        cuts = np.flatnonzero(np.diff(at) != 1) + 1
-        parts = [x[int(r[0]):int(r[-1]) + 1] for r in np.split(at, cuts) if r.size]
-        cat = np.concatenate if isinstance(x, np.ndarray) else jnp.concatenate   # static stays
-        out = cat(parts) if len(parts) > 1 else (parts[0] if parts else x[:0])
-        return out.reshape(np.shape(idx) + x.shape[1:])
-
-    return jax.tree_util.tree_map(rows, obj)
+    return jax.tree_util.tree_map(lambda x: _rows(x, idx), obj)
 
 
 _mjx_take = None

@@ -48,19 +48,22 @@ def _program(mx, sums):
     return jax.jit(jax.vmap(lambda s: solver_loop.step(mx, s, sums=sums)))
 
 
-def _scatter_adds(jaxpr) -> int:
-    """Scatter-adds over more than one robot (a batch dimension) in a jaxpr, nested ones too."""
-    n = 0
+def _eqns(jaxpr):
+    """Every equation of a jaxpr, those of its nested jaxprs too."""
     for e in jaxpr.eqns:
         for p in e.params.values():
             for q in p if isinstance(p, (list, tuple)) else [p]:
                 if hasattr(q, "eqns"):
-                    n += _scatter_adds(q)
+                    yield from _eqns(q)
                 elif hasattr(q, "jaxpr") and hasattr(q.jaxpr, "eqns"):
-                    n += _scatter_adds(q.jaxpr)
-        if e.primitive.name == "scatter-add" and e.outvars[0].aval.shape[:1] == (8,):
-            n += 1
-    return n
+                    yield from _eqns(q.jaxpr)
+        yield e
+
+
+def _scatter_adds(jaxpr) -> int:
+    """Scatter-adds over more than one robot (a batch dimension) in a jaxpr, nested ones too."""
+    return sum(e.primitive.name == "scatter-add" and e.outvars[0].aval.shape[:1] == (8,)
+               for e in _eqns(jaxpr))
 
 
 def test_step_is_mjx_step_without_scatter_adds(states):
@@ -128,17 +131,8 @@ def test_tracing_settings_are_per_thread_and_restored():
 
 def _loose_scatters(jaxpr) -> list:
     """Output shapes of the scatters not marked unique (which deterministic GPU ops sort)."""
-    out = []
-    for e in jaxpr.eqns:
-        for p in e.params.values():
-            for q in p if isinstance(p, (list, tuple)) else [p]:
-                if hasattr(q, "eqns"):
-                    out += _loose_scatters(q)
-                elif hasattr(q, "jaxpr") and hasattr(q.jaxpr, "eqns"):
-                    out += _loose_scatters(q.jaxpr)
-        if e.primitive.name == "scatter" and not e.params["unique_indices"]:
-            out.append(e.outvars[0].aval.shape)
-    return out
+    return [e.outvars[0].aval.shape for e in _eqns(jaxpr)
+            if e.primitive.name == "scatter" and not e.params["unique_indices"]]
 
 
 def test_quaternions_by_concatenation(states, monkeypatch):
