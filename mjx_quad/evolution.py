@@ -216,7 +216,7 @@ def evolve(cfg: Config, *, progress: Callable[[str], None] | None = print, mj_mo
             state, chunks, start = _restore(cfg, resume, store, mx, report, info)
         stop = stack.enter_context(ckpt.StopOnSignal(enabled=store is not None))
         every = checkpoint_period(cfg, length)
-        n_chunks, compile_s, save_s = cfg.generations // length, None, 0.0
+        n_chunks, compile_s, save_s, model = cfg.generations // length, None, 0.0, None
         warm = []   # the re-trials compile once the first chunk runs (not beside its compile)
         start_retrials = lambda: warm.append(_precompile_retrials(cfg, retrial_mx))
         overlap = OVERLAP_S if _host_idle_while_running() else None
@@ -231,7 +231,9 @@ def evolve(cfg: Config, *, progress: Callable[[str], None] | None = print, mj_mo
             if store is not None and (done or stop.requested or (every and (c + 1) % every == 0)):
                 t_save = time.perf_counter()
                 with stop.protect():
-                    _save(cfg, store, gen, state, chunks, mx)
+                    model = model or (default_model_digest(cfg) if mj_model is None
+                                      else _model_digest(mx))
+                    _save(cfg, store, gen, state, chunks, model)
                 save_s += time.perf_counter() - t_save
             if stop.requested and not done:
                 raise ckpt.Interrupted(gen, store.run_dir, stop.signal_name)
@@ -279,9 +281,9 @@ def _model_digest(mx) -> str:
     return ckpt.digest(leaves)
 
 
-def _save(cfg: Config, store, gen: int, state: GAState, chunks: list[dict], mx) -> None:
+def _save(cfg: Config, store, gen: int, state: GAState, chunks: list[dict], model: str) -> None:
     history = _history(chunks)
-    store.save(gen, state, history, cfg.to_dict(), extra={"model": _model_digest(mx)})
+    store.save(gen, state, history, cfg.to_dict(), extra={"model": model})
     # the on-disk history mirrors the newest checkpoint (written after it is committed)
     result_mod.write_history_csv(store.run_dir / "history.csv", history)
 
@@ -419,6 +421,17 @@ def _default_model(cfg: Config):
 @functools.lru_cache(maxsize=16)
 def _model_for(cfg: Config):
     return rollout.make_mjx_model(cfg)
+
+
+def default_model_digest(cfg: Config) -> str:
+    """`_model_digest` of `_default_model(cfg)`, computed once (on a GPU it costs a host copy of
+    each of the model's arrays)."""
+    return _digest_for(_program_config(cfg))
+
+
+@functools.lru_cache(maxsize=16)
+def _digest_for(cfg: Config) -> str:
+    return _model_digest(_model_for(cfg))
 
 
 def _cached_chunk(cfg: Config, length: int):

@@ -248,7 +248,7 @@ def evolve_runs(configs: Sequence[Config], progress: Callable[[str], None] | Non
                     if stop.requested or (every and (c + 1) % every == 0):
                         with stop.protect():
                             store.save(gen, states, _group_history(metrics_list), meta,
-                                       extra={"model": _model_digest(base)})
+                                       extra={"model": evolution.default_model_digest(base)})
                     if stop.requested:
                         raise ckpt.Interrupted(gen, root, stop.signal_name)
             history = _group_history(metrics_list)
@@ -280,10 +280,6 @@ def _padded(configs: list[Config], group: int) -> list[Config]:
 def _group_history(metrics_list: list[dict]) -> dict[str, np.ndarray]:
     """The chunks' metrics of a group, (runs, generations, ...) per column."""
     return {k: np.concatenate([m[k] for m in metrics_list], axis=1) for k in metrics_list[0]}
-
-
-def _model_digest(base: Config) -> str:
-    return evolution._model_digest(evolution._default_model(base))
 
 
 def _write_json(path: Path, value: Any) -> None:
@@ -327,7 +323,7 @@ def _restore_group(store, base: Config, states, meta: dict, sharding, say):
     for line in r.skipped:
         say(f"warning: {line}")
     path = store.root / str(r.step)
-    if r.extra.get("model") != _model_digest(base):
+    if r.extra.get("model") != evolution.default_model_digest(base):
         raise ckpt.CheckpointError(f"checkpoint {path} was saved with another body or solver "
                                    "model than this sweep's")
     if r.step % evolution.chunk_length(base) or np.any(np.asarray(r.state.generation) != r.step):
