@@ -165,10 +165,25 @@ def _evolve(args) -> int:
     t = result.timing
     first = ("no chunk left to run" if t["first_chunk_s"] is None
              else f"first chunk {t['first_chunk_s']:.1f} s with its compile")
+    age = _process_age_s()
     print(f"wrote {out}  (best distance {result.history['best_distance'].max():.3f} m, "
           f"{t['wall_s']:.0f} s: {first}, checkpoints {t['checkpoint_s']:.1f} s, "
-          f"re-trials {t['retrial_s']:.1f} s)")
+          f"re-trials {t['retrial_s']:.1f} s"
+          + ("" if age is None else f"; {age:.0f} s since the process started, imports and all")
+          + ")")
     return 0
+
+
+def _process_age_s() -> float | None:
+    """Seconds since this process started (Linux's /proc; None elsewhere)."""
+    try:
+        with open("/proc/self/stat") as f:
+            start_ticks = int(f.read().rsplit(")", 1)[1].split()[19])
+        with open("/proc/uptime") as f:
+            uptime = float(f.read().split()[0])
+        return uptime - start_ticks / os.sysconf("SC_CLK_TCK")
+    except (OSError, ValueError, IndexError):
+        return None
 
 
 def _show(args) -> int:

@@ -195,6 +195,7 @@ def evolve(cfg: Config, *, progress: Callable[[str], None] | None = print, mj_mo
     `checkpoint_dir` says otherwise. The same config and seed give the same Result on the same
     device, interrupted and resumed or not.
     """
+    t_start = time.perf_counter()   # the model's load and the device's start-up count too
     params = params_from_config(cfg)
     length = chunk_length(cfg)
     if mj_model is None:
@@ -207,7 +208,6 @@ def evolve(cfg: Config, *, progress: Callable[[str], None] | None = print, mj_mo
     info = progress if progress is not None else (lambda line: None)
     if line := identical_trials_warning(cfg):
         report(line)
-    t_start = time.perf_counter()
     retrial_mx = None if mj_model is None else mx
     with contextlib.ExitStack() as stack:
         store = _open_store(cfg, checkpoint_dir, resume, stack)
