@@ -216,7 +216,9 @@ def evolve(cfg: Config, *, progress: Callable[[str], None] | None = print, mj_mo
             state, chunks, start = _restore(cfg, resume, store, mx, report, info)
         stop = stack.enter_context(ckpt.StopOnSignal(enabled=store is not None))
         every = checkpoint_period(cfg, length)
-        n_chunks, compile_s, save_s, model = cfg.generations // length, None, 0.0, None
+        n_chunks, compile_s, save_s = cfg.generations // length, None, 0.0
+        model = None if store is None else (
+            default_model_digest(cfg) if mj_model is None else _model_digest(mx))
         warm = []   # the re-trials compile once the first chunk runs (not beside its compile)
         start_retrials = lambda: warm.append(_precompile_retrials(cfg, retrial_mx))
         overlap = OVERLAP_S if _host_idle_while_running() else None
@@ -231,8 +233,6 @@ def evolve(cfg: Config, *, progress: Callable[[str], None] | None = print, mj_mo
             if store is not None and (done or stop.requested or (every and (c + 1) % every == 0)):
                 t_save = time.perf_counter()
                 with stop.protect():
-                    model = model or (default_model_digest(cfg) if mj_model is None
-                                      else _model_digest(mx))
                     _save(cfg, store, gen, state, chunks, model)
                 save_s += time.perf_counter() - t_save
             if stop.requested and not done:
