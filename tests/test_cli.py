@@ -57,6 +57,10 @@ def test_cli_evolve_writes_result(tmp_path, capsys):
     assert "gen    2/4" in out and "robot-steps/s" in out
     r = Result.load(tmp_path / "r")
     assert r.config == TINY
+    # the last line's whole-process seconds: at least evolve's own, and read on Linux
+    age = cli._process_age_s()
+    assert age is not None and r.timing["wall_s"] <= age < 24 * 3600
+    assert "s since the process started" in out.splitlines()[-1]
 
 
 def test_set_values_parse_as_config_fields_expect():
