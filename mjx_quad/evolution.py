@@ -211,14 +211,15 @@ def evolve(cfg: Config, *, progress: Callable[[str], None] | None = print, mj_mo
     retrial_mx = None if mj_model is None else mx
     with contextlib.ExitStack() as stack:
         store = _open_store(cfg, checkpoint_dir, resume, stack)
+        # the model's fingerprint, for the checkpoints (a resume always has a store)
+        model = None if store is None else (
+            default_model_digest(cfg) if mj_model is None else _model_digest(mx))
         state, chunks, start = init_state(cfg), [], 0
         if resume is not None:
-            state, chunks, start = _restore(cfg, resume, store, mx, report, info)
+            state, chunks, start = _restore(cfg, resume, store, model, report, info)
         stop = stack.enter_context(ckpt.StopOnSignal(enabled=store is not None))
         every = checkpoint_period(cfg, length)
         n_chunks, compile_s, save_s = cfg.generations // length, None, 0.0
-        model = None if store is None else (
-            default_model_digest(cfg) if mj_model is None else _model_digest(mx))
         warm = []   # the re-trials compile once the first chunk runs (not beside its compile)
         start_retrials = lambda: warm.append(_precompile_retrials(cfg, retrial_mx))
         overlap = OVERLAP_S if _host_idle_while_running() else None
@@ -288,7 +289,8 @@ def _save(cfg: Config, store, gen: int, state: GAState, chunks: list[dict], mode
     result_mod.write_history_csv(store.run_dir / "history.csv", history)
 
 
-def _restore(cfg: Config, resume, store, mx, report, info) -> tuple[GAState, list[dict], int]:
+def _restore(cfg: Config, resume, store, model: str, report, info
+             ) -> tuple[GAState, list[dict], int]:
     source = (store if store is not None and store.run_dir.resolve() == Path(resume).resolve()
               else None)
     with contextlib.ExitStack() as stack:
@@ -298,7 +300,7 @@ def _restore(cfg: Config, resume, store, mx, report, info) -> tuple[GAState, lis
                            ignore=RESUME_FREE)
     for line in r.skipped:
         report(f"warning: {line}")
-    if r.extra.get("model") != _model_digest(mx):
+    if r.extra.get("model") != model:
         raise ckpt.CheckpointError(f"checkpoint {source.root / str(r.step)} was saved with another "
                                    "body or solver model than this run's")
     if r.step % chunk_length(cfg) or int(r.state.generation) != r.step:
