@@ -8,6 +8,7 @@ programs compiled here are loaded, not recompiled, by the `mjx-quad` processes i
 """
 
 import dataclasses
+import json
 import os
 import random
 import shutil
@@ -24,6 +25,7 @@ import pytest
 
 from mjx_quad import Result, evolve
 from mjx_quad import checkpoint as ckpt
+from mjx_quad import evolution
 from mjx_quad.evolution import init_state
 
 from conftest import TINY
@@ -239,6 +241,17 @@ def test_resume_refuses_other_configs_and_foreign_directories(ck_run, tmp_path):
     assert not (tmp_path / "empty").exists()
     with pytest.raises(ckpt.CheckpointError, match="already holds checkpoints"):
         evolve(CK, progress=None, checkpoint_dir=d)
+    # checkpoints whose model fingerprint is not this run's body are refused
+    other = tmp_path / "other"
+    shutil.copytree(d, other)
+    for step in ckpt.list_steps(other):
+        meta_file = other / ckpt.SUBDIR / str(step) / "meta" / "metadata"
+        meta = json.loads(meta_file.read_text())
+        assert meta["extra"]["model"] == evolution.default_model_digest(CK)
+        meta["extra"]["model"] = "0" * 64
+        meta_file.write_text(json.dumps(meta))
+    with pytest.raises(ckpt.CheckpointError, match="another body or solver model"):
+        evolve(CK, progress=None, resume=other)
     # settings that do not change the run may differ: a finished run is rebuilt from its last step
     run = tmp_path / "run"
     shutil.copytree(d, run)
