@@ -237,6 +237,8 @@ def _steps_on_disk(root: Path) -> list[int]:
 
 def _read_meta(path: Path) -> dict:
     meta = json.loads((path / "meta" / "metadata").read_text())
+    if not isinstance(meta, dict):
+        raise ValueError(f"checkpoint metadata is a {type(meta).__name__}, not an object")
     if meta.get("format") != FORMAT:
         raise ValueError(f"checkpoint format {meta.get('format')!r}, expected {FORMAT}")
     for k in ("step", "config", "layout", "state_sha256", "history_sha256"):

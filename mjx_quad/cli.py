@@ -15,7 +15,7 @@ from pathlib import Path
 
 from mjx_quad.body import AssetError
 from mjx_quad.checkpoint import CheckpointError, Interrupted
-from mjx_quad.config import PRESETS, ConfigError, preset
+from mjx_quad.config import PRESETS, ConfigError, MissingPackageError, preset
 from mjx_quad.result import ResultError
 
 DEFAULT_PRESET = "demo"
@@ -136,6 +136,8 @@ def _evolve(args) -> int:
             raise CheckpointError(f"cannot resume {args.resume} with other settings: "
                                   f"{'; '.join(diff)} (leave the options out to use the run's)")
         out = Path(args.out or args.resume)
+        if out.resolve() != Path(args.resume).resolve() and (out / "result.json").exists():
+            raise ConfigError(f"{out} already holds a result: choose another -o")
         what = f"resuming {args.resume}"
     else:
         cfg = _config(args)
@@ -319,7 +321,8 @@ def main(argv: list[str] | None = None) -> int:
     try:
         return {"evolve": _evolve, "show": _show, "sweep": _sweep, "analyze": _analyze,
                 "render": _render}[args.command](args)
-    except (ConfigError, AssetError, ResultError, CheckpointError, OSError) as e:
+    except (ConfigError, AssetError, ResultError, CheckpointError, OSError,
+            MissingPackageError) as e:
         print(f"mjx-quad: error: {e}", file=sys.stderr)
         return 2
     except Interrupted as e:

@@ -26,6 +26,11 @@ class ConfigError(ValueError):
     """An invalid configuration value; the message names the field, the value and what is allowed."""
 
 
+class MissingPackageError(ImportError):
+    """A config asks for an optional package that is not installed; the message says what to
+    install."""
+
+
 def _fail(field: str, value: Any, allowed: str) -> None:
     raise ConfigError(f"Config.{field}={value!r} is invalid: {allowed}")
 

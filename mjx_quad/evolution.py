@@ -5,8 +5,9 @@ thin, impure Python loop over chunks of generations that shows progress, checkpo
 Elite scores: with unperturbed trials (the paper's setting) a genome's trial is deterministic, so
 an elite's score is carried forward instead of being re-scored at a new batch position (which, the
 dynamics being chaotic, can give a different number; see README "Determinism"). With perturbed
-trials (`trials > 1` or noise) elites are re-scored honestly on fresh perturbations each
-generation, so the best-of-generation may fall while the best-so-far never does.
+trials (any of `perturb_angle`, `perturb_velocity`, `perturb_friction` above 0) elites are
+re-scored honestly on fresh perturbations each generation, so the best-of-generation may fall
+while the best-so-far never does.
 """
 
 from __future__ import annotations
@@ -154,12 +155,22 @@ def run_chunks(run: Callable, state, params, first: int, last: int,
             if dispatched is not None and c == first:
                 dispatched()
         (state, metrics), pending = pending, None
+        _wait(metrics)
         metrics = jax.device_get(metrics)
         t1 = time.perf_counter()
         if overlap_s is not None and t1 - t0 < overlap_s and c + 1 < last:
             pending = run(state, params)
         yield c, state, metrics, t1 - t0
         t0 = t1
+
+
+def _wait(tree, poll_s: float = 0.005) -> None:
+    """Wait for a dispatched chunk in short sleeps: Python runs signal handlers only between
+    bytecodes, so a blocking `device_get` would hold a Ctrl-C (and a second one, "stop at once")
+    until the chunk ends, minutes with long trials."""
+    leaves = [x for x in jax.tree.leaves(tree) if isinstance(x, jax.Array)]
+    while not all(x.is_ready() for x in leaves):
+        time.sleep(poll_s)
 
 
 def checkpoint_period(cfg: Config, length: int) -> int:
@@ -230,13 +241,13 @@ def evolve(cfg: Config, *, progress: Callable[[str], None] | None = print, mj_mo
             gen = (c + 1) * length
             if progress is not None:
                 progress(progress_line(cfg, gen, metrics, rollout.robot_steps(cfg, length) / dt))
-            done = c + 1 == n_chunks
-            if store is not None and (done or stop.requested or (every and (c + 1) % every == 0)):
+            done, stopping = c + 1 == n_chunks, stop.requested   # one read: a stop saves first
+            if store is not None and (done or stopping or (every and (c + 1) % every == 0)):
                 t_save = time.perf_counter()
                 with stop.protect():
                     _save(cfg, store, gen, state, chunks, model)
                 save_s += time.perf_counter() - t_save
-            if stop.requested and not done:
+            if stopping and not done:
                 raise ckpt.Interrupted(gen, store.run_dir, stop.signal_name)
     history = _history(chunks)
     t_retrial = time.perf_counter()
@@ -282,9 +293,25 @@ def _model_digest(mx) -> str:
     return ckpt.digest(leaves)
 
 
+def checkpoint_extra(model: str) -> dict:
+    """What a checkpoint records beside the config: the model's fingerprint and the backend."""
+    return {"model": model, "backend": jax.default_backend()}
+
+
+def backend_warning(extra: dict, path) -> str | None:
+    """A warning when a checkpoint was saved on another kind of device: runs repeat only per
+    device, and the solver settings left at None are chosen per backend."""
+    saved = extra.get("backend")
+    if saved is None or saved == jax.default_backend():
+        return None
+    return (f"warning: {path} was saved on {saved}, and this run continues on "
+            f"{jax.default_backend()}: the solver settings left at None are chosen per backend and "
+            "runs repeat only on one device, so the rest will not match the run left alone")
+
+
 def _save(cfg: Config, store, gen: int, state: GAState, chunks: list[dict], model: str) -> None:
     history = _history(chunks)
-    store.save(gen, state, history, cfg.to_dict(), extra={"model": model})
+    store.save(gen, state, history, cfg.to_dict(), extra=checkpoint_extra(model))
     # the on-disk history mirrors the newest checkpoint (written after it is committed)
     result_mod.write_history_csv(store.run_dir / "history.csv", history)
 
@@ -300,6 +327,8 @@ def _restore(cfg: Config, resume, store, model: str, report, info
                            ignore=RESUME_FREE)
     for line in r.skipped:
         report(f"warning: {line}")
+    if line := backend_warning(r.extra, source.root / str(r.step)):
+        report(line)
     if r.extra.get("model") != model:
         raise ckpt.CheckpointError(f"checkpoint {source.root / str(r.step)} was saved with another "
                                    "body or solver model than this run's")

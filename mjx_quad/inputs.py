@@ -45,6 +45,8 @@ def resolve(inputs: str | tuple[str, ...]) -> tuple[str, ...]:
         return PRESETS[inputs]
     if not isinstance(inputs, tuple) or not inputs:
         raise ValueError(f"a preset in {sorted(PRESETS)} or a non-empty tuple of input names")
+    if not all(isinstance(n, str) for n in inputs):
+        raise ValueError("input names must be strings")
     unknown = [n for n in inputs if n not in INPUTS]
     if unknown:
         raise ValueError(f"unknown input name(s) {unknown}; known: {sorted(INPUTS)}")

@@ -23,7 +23,7 @@ import jax.numpy as jnp
 from mujoco import mjx
 
 from mjx_quad import body, policy, solver_loop
-from mjx_quad.config import TIMESTEP
+from mjx_quad.config import TIMESTEP, MissingPackageError
 from mjx_quad.pytree import pytree_dataclass
 
 
@@ -101,8 +101,8 @@ def make_mjx_model(cfg, mj_model=None):
     if cfg.impl == "jax":
         return mjx.put_model(m)
     if importlib.util.find_spec("warp") is None:
-        raise ImportError("Config.impl='warp' needs NVIDIA Warp: pip install 'mujoco-mjx[warp]' "
-                          "(the warp-lang package); or use impl='jax'")
+        raise MissingPackageError("Config.impl='warp' needs NVIDIA Warp: pip install "
+                                  "'mujoco-mjx[warp]' (the warp-lang package); or use impl='jax'")
     import warp
     from mujoco.mjx.third_party.mujoco_warp import OverflowType
     warp.config.log_level = warp.LOG_WARNING   # no line for each kernel module it loads

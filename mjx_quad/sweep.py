@@ -245,11 +245,13 @@ def evolve_runs(configs: Sequence[Config], progress: Callable[[str], None] | Non
                                  "robot-steps/s")
                     if store is None or c + 1 == n_chunks:
                         continue   # a finished group is saved as Results below
-                    if stop.requested or (every and (c + 1) % every == 0):
+                    stopping = stop.requested   # one read: a stop saves before it raises
+                    if stopping or (every and (c + 1) % every == 0):
                         with stop.protect():
                             store.save(gen, states, _group_history(metrics_list), meta,
-                                       extra={"model": evolution.default_model_digest(base)})
-                    if stop.requested:
+                                       extra=evolution.checkpoint_extra(
+                                           evolution.default_model_digest(base)))
+                    if stopping:
                         raise ckpt.Interrupted(gen, root, stop.signal_name)
             history = _group_history(metrics_list)
             host = jax.device_get(states)
@@ -323,6 +325,8 @@ def _restore_group(store, base: Config, states, meta: dict, sharding, say):
     for line in r.skipped:
         say(f"warning: {line}")
     path = store.root / str(r.step)
+    if line := evolution.backend_warning(r.extra, path):
+        say(line)
     if r.extra.get("model") != evolution.default_model_digest(base):
         raise ckpt.CheckpointError(f"checkpoint {path} was saved with another body or solver "
                                    "model than this sweep's")

@@ -16,6 +16,7 @@ import signal
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 from pathlib import Path
 
@@ -217,6 +218,40 @@ def test_sigint_with_the_next_chunk_in_flight(ck_run, tmp_path, monkeypatch):
     assert_same_run(ck_run[0], evolve(CK, progress=None, resume=run))
 
 
+def test_a_stop_that_lands_mid_chunk_bookkeeping_still_saves_first(tmp_path, monkeypatch):
+    """A signal that arrives between the loop's save decision and its stop decision must not
+    stop the run with a checkpoint it never wrote: the flag is read once a chunk."""
+    reads = []
+
+    class LateStop(ckpt.StopOnSignal):   # the flag turns on from its second read
+        requested = property(lambda self: reads.append(1) or len(reads) > 1,
+                             lambda self, value: None)
+
+    monkeypatch.setattr(ckpt, "StopOnSignal", LateStop)
+    run = tmp_path / "run"
+    with pytest.raises(ckpt.Interrupted) as stopped:
+        evolve(dataclasses.replace(CK, checkpoint_every=4), progress=None, checkpoint_dir=run)
+    assert stopped.value.step in ckpt.list_steps(run)
+
+
+def test_signals_are_handled_while_a_chunk_runs():
+    """The loop waits for a chunk in short sleeps, so a Ctrl-C is seen at once and a second
+    Ctrl-C stops at once, not when the chunk ends."""
+    # a program with a matrix product, which the CPU runs asynchronously as it does a chunk
+    slow = jax.jit(lambda x, n: jax.lax.fori_loop(
+        0, n, lambda i, v: jax.numpy.sin(v @ v.T)[:, :1] * 0.5 + 1.0, x))
+    x = np.ones((64, 1), np.float32)
+    slow(x, 1).block_until_ready()                  # compiled; about 1 s at 5e6 trips here
+    with ckpt.StopOnSignal() as stop:
+        out = slow(x, 5_000_000)
+        for delay in (0.05, 0.1):                   # Ctrl-C, then Ctrl-C again
+            threading.Timer(delay, signal.raise_signal, (signal.SIGINT,)).start()
+        with pytest.raises(KeyboardInterrupt):
+            evolution._wait(out)
+        assert stop.requested and not out.is_ready(), "handled only after the chunk ended"
+        out.block_until_ready()
+
+
 def test_damaged_newest_checkpoint_is_reported_and_the_previous_used(ck_run, tmp_path):
     result, d, _ = ck_run
     run = tmp_path / "run"
@@ -252,6 +287,18 @@ def test_resume_refuses_other_configs_and_foreign_directories(ck_run, tmp_path):
         meta_file.write_text(json.dumps(meta))
     with pytest.raises(ckpt.CheckpointError, match="another body or solver model"):
         evolve(CK, progress=None, resume=other)
+    # checkpoints saved on another kind of device resume with a warning that says so
+    moved = tmp_path / "moved"
+    shutil.copytree(d, moved)
+    for step in ckpt.list_steps(moved):
+        meta_file = moved / ckpt.SUBDIR / str(step) / "meta" / "metadata"
+        meta = json.loads(meta_file.read_text())
+        assert meta["extra"]["backend"] == jax.default_backend()
+        meta["extra"]["backend"] = "elsewhere"
+        meta_file.write_text(json.dumps(meta))
+    lines = []
+    evolve(CK, progress=lines.append, resume=moved)
+    assert lines[0].startswith("warning") and "saved on elsewhere" in lines[0]
     # settings that do not change the run may differ: a finished run is rebuilt from its last step
     run = tmp_path / "run"
     shutil.copytree(d, run)

@@ -61,6 +61,23 @@ def test_cli_evolve_writes_result(tmp_path, capsys):
     age = cli._process_age_s()
     assert age is not None and r.timing["wall_s"] <= age < 24 * 3600
     assert "s since the process started" in out.splitlines()[-1]
+    # a resume that would write over another result is refused before it runs
+    (tmp_path / "other").mkdir()
+    (tmp_path / "other" / "result.json").write_text("{}")
+    assert cli.main(["evolve", "--resume", str(tmp_path / "r"), "-o", str(tmp_path / "other")]) == 2
+    assert "already holds a result" in capsys.readouterr().err
+    assert (tmp_path / "other" / "result.json").read_text() == "{}"
+
+
+def test_missing_warp_is_one_line_exit_2(monkeypatch, capsys):
+    import importlib.util
+    real = importlib.util.find_spec
+    monkeypatch.setattr(importlib.util, "find_spec",
+                        lambda name, *a: None if name == "warp" else real(name, *a))
+    assert cli.main(["evolve", "--set", "impl=warp", "--population", "6", "--generations", "2",
+                     "--trial-seconds", "0.5", "-o", "/nonexistent/never-written"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "mujoco-mjx[warp]" in err
 
 
 def test_set_values_parse_as_config_fields_expect():

@@ -35,6 +35,7 @@ def test_other_symmetries_sizes():
     ("population", 3), ("population", 0), ("elite_fraction", 1.0), ("elite_fraction", -0.1),
     ("trial_seconds", 0.0), ("trial_seconds", -1.0), ("generations", 0), ("friction", -0.1),
     ("pitch", 0.9), ("joint_strength", 0.0), ("inputs", "huge"), ("inputs", ("bias", "nose")),
+    ("inputs", (["bias"],)),
     ("task", "run"), ("symmetry", "radial"), ("hidden", 0), ("trials", 0), ("mutation_rate", 1.5),
     ("init_period", (1.0, 0.5)), ("seed", -1), ("population", 2.5), ("friction", float("nan")),
 ])
