@@ -135,7 +135,9 @@ def _relative_phase(td: np.ndarray, ref: np.ndarray) -> np.ndarray:
 def classify(contacts: np.ndarray, dt: float, skip: float = 0.25, tol: float = 0.125,
              min_regularity: float = 0.8, min_contact_s: float = 0.02, merge_gap: float = 0.12,
              min_stance: float = 0.1) -> Gait:
-    """The gait of (T, 4) bool foot contacts sampled every `dt` seconds (see module doc)."""
+    """The gait of (T, 4) bool foot contacts sampled every `dt` seconds (see module doc). A leg
+    steps with `MIN_TOUCHDOWNS` touchdowns after the skip, so a record of fewer strides (a trial
+    of a second or two) reads as "stand" or "none" whatever the legs do."""
     c = np.asarray(contacts, bool)
     if c.ndim != 2 or c.shape[1] != 4:
         raise ValueError(f"contacts must have shape (T, 4); got {c.shape}")

@@ -187,12 +187,13 @@ def evolve_runs(configs: Sequence[Config], progress: Callable[[str], None] | Non
     while True:   # plan before running: never die of OOM half-way through
         compiled = _compiled(base, length, group, tuple(devices), prepare)
         planned = _planned_bytes(compiled)
-        if not (limit and planned and planned / nd > MEMORY_FRACTION * limit) or group <= nd:
+        # XLA's memory analysis of a sharded program is already per device
+        if not (limit and planned and planned > MEMORY_FRACTION * limit) or group <= nd:
             break
         group = max(nd, (group // 2) // nd * nd)
-    if limit and planned and planned / nd > MEMORY_FRACTION * limit:
-        raise MemoryError(f"one program of {group} runs needs {planned / 2**30:.1f} GiB, more "
-                          f"than {MEMORY_FRACTION:.0%} of the device's {limit / 2**30:.1f} GiB; "
+    if limit and planned and planned > MEMORY_FRACTION * limit:
+        raise MemoryError(f"one program of {group} runs needs {planned / 2**30:.1f} GiB a device, "
+                          f"more than {MEMORY_FRACTION:.0%} of its {limit / 2**30:.1f} GiB; "
                           "use a smaller population, trials or trial length")
     root = None if checkpoint_dir is None else Path(checkpoint_dir)
     if root is not None:
@@ -377,6 +378,7 @@ def sweep(cfg: Config, grid: dict[str, Sequence[Any]] | None = None, seeds: Sequ
     from mjx_quad.sweep_result import SweepResult
 
     _check_max_runs(max_runs)   # before the manifest is written, which a retry would refuse
+    _check_seeds(seeds)
     points = grid_points(grid)
     configs = run_configs(cfg, seeds, grid)
     point_of_run = [i for i in range(len(points)) for _ in seeds]
@@ -408,6 +410,13 @@ def sweep(cfg: Config, grid: dict[str, Sequence[Any]] | None = None, seeds: Sequ
     return SweepResult(name=name, base=cfg, grid=dict(grid or {}), seeds=list(seeds),
                        points=points, point_of_run=point_of_run, results=results,
                        wall_s=time.perf_counter() - t0)
+
+
+def _check_seeds(seeds) -> None:
+    seeds = list(seeds)
+    if not seeds or len(set(seeds)) != len(seeds):
+        raise ConfigError(f"seeds must be distinct and at least one, got {seeds!r} (a repeated "
+                          "seed repeats a run and narrows the confidence intervals)")
 
 
 def _check_max_runs(max_runs) -> None:

@@ -78,16 +78,21 @@ class SweepResult:
 
     def point_stats(self) -> list[dict[str, Any]]:
         """Per point: final best fitness and re-trial distance, mean and 95% CI over seeds, and
-        the mean generation at which runs reached 95% of their final best."""
+        the mean generation at which runs reached 95% of their final best. A run that never
+        scored a stable genome (`best_generation` -1) counts as fitness 0 and distance 0: it
+        found no walker (its own record keeps the placeholder -1 and a generation-0 genome)."""
         rows = []
         for p, values in enumerate(self.points):
             runs = self.runs_of(p)
-            fit_m, fit_ci = mean_ci95([r.best_fitness for r in runs])
-            dist_m, dist_ci = mean_ci95([r.fragility["mean"] for r in runs])
+            found = [r.best_generation >= 0 for r in runs]
+            fit_m, fit_ci = mean_ci95([r.best_fitness if f else 0.0 for r, f in zip(runs, found)])
+            dist_m, dist_ci = mean_ci95([r.fragility["mean"] if f else 0.0
+                                         for r, f in zip(runs, found)])
             plateau = [plateau_generation(r.history["best_so_far"]) for r in runs]
             row = {**values, "runs": len(runs), "fitness_mean": fit_m, "fitness_ci95": fit_ci,
                    "retrial_distance_mean": dist_m, "retrial_distance_ci95": dist_ci,
-                   "plateau_generation_mean": float(np.mean(plateau))}
+                   "plateau_generation_mean": float(np.mean(plateau)),
+                   "runs_without_stable_genome": len(runs) - sum(found)}
             if self.base.task == "stand":
                 row["stand_fraction"] = float(np.mean([r.best_fitness >= STAND_SUCCESS for r in runs]))
             rows.append(row)

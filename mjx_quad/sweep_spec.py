@@ -38,6 +38,13 @@ def _tuples(d: dict[str, Any]) -> dict[str, Any]:
     return {k: tuple(v) if isinstance(v, list) else v for k, v in d.items()}
 
 
+def _table(raw: dict, key: str, path: Path, where: str = "") -> dict:
+    value = raw.get(key, {})
+    if not isinstance(value, dict):
+        raise ConfigError(f"{path}: {where}{key} must be a table ([{where}{key}]), got {value!r}")
+    return dict(value)
+
+
 def load_spec(path, tiny: bool = False) -> SweepSpec:
     path = Path(path)
     if not path.is_file():
@@ -50,9 +57,12 @@ def load_spec(path, tiny: bool = False) -> SweepSpec:
     unknown = sorted(set(raw) - known)
     if unknown:
         raise ConfigError(f"{path}: unknown key(s) {unknown}; known: {sorted(known)}")
-    overrides = dict(raw.get("config", {}))
-    grid = dict(raw.get("grid", {}))
+    overrides = _table(raw, "config", path)
+    grid = _table(raw, "grid", path)
     seeds = raw.get("seeds", 8)
+    if "seed" in overrides:
+        raise ConfigError(f"{path}: [config] seed is not used: a sweep runs seeds 0..seeds-1 "
+                          "(set the top-level `seeds` count)")
     if tiny:
         t = raw.get("tiny")
         if not isinstance(t, dict):
@@ -62,10 +72,10 @@ def load_spec(path, tiny: bool = False) -> SweepSpec:
         if odd:
             raise ConfigError(f"{path}: unknown key(s) {odd} in [tiny]; known: "
                               "['config', 'grid', 'seeds']")
-        overrides.update(t.get("config", {}))
-        grid.update(t.get("grid", {}))
+        overrides.update(_table(t, "config", path, "tiny."))
+        grid.update(_table(t, "grid", path, "tiny."))
         seeds = t.get("seeds", seeds)
-    if not isinstance(seeds, int) or seeds < 1:
+    if not isinstance(seeds, int) or isinstance(seeds, bool) or seeds < 1:
         raise ConfigError(f"{path}: seeds must be a positive integer, got {seeds!r}")
     try:
         cfg = preset(raw.get("preset", "paper"), **_tuples(overrides))

@@ -1,5 +1,6 @@
 """Sweeps: a run inside a vmapped, sharded program computes what `evolve` computes alone."""
 
+import dataclasses
 import json
 import os
 import subprocess
@@ -88,6 +89,15 @@ def test_sweep_result_round_trip_and_stats(four_runs, tmp_path):
     assert [s["runs"] for s in stats] == [2, 2]
     m, ci = mean_ci95([four_runs[0].best_fitness, four_runs[1].best_fitness])
     assert stats[0]["fitness_mean"] == pytest.approx(m) and stats[0]["fitness_ci95"] == pytest.approx(ci)
+    assert [s["runs_without_stable_genome"] for s in stats] == [0, 0]
+    # a run that never scored a stable genome found no walker: fitness 0, not its placeholder -1
+    lost = dataclasses.replace(four_runs[1], best_fitness=-1.0, best_generation=-1)
+    lost_stats = dataclasses.replace(sr, results=[four_runs[0], lost, *four_runs[2:]]).point_stats()
+    assert lost_stats[0]["runs_without_stable_genome"] == 1
+    m, _ = mean_ci95([four_runs[0].best_fitness, 0.0])
+    assert lost_stats[0]["fitness_mean"] == pytest.approx(m)
+    assert lost_stats[0]["retrial_distance_mean"] == pytest.approx(
+        four_runs[0].fragility["mean"] / 2)
     sr.save(tmp_path / "sw")
     back = SweepResult.load(tmp_path / "sw")
     np.testing.assert_array_equal(back.results[3].history["best"], four_runs[3].history["best"])
@@ -131,6 +141,20 @@ def test_bad_sweep_file_is_named(tmp_path):
     bad.write_text("this is = = not toml")
     with pytest.raises(ConfigError, match="TOML"):
         load_spec(bad)
+    for text, match in (("config = 3", "config must be a table"),
+                        ("grid = [1]", "grid must be a table"),
+                        ("seeds = true", "seeds must be a positive integer"),
+                        ("[config]\nseed = 4", "seed is not used"),
+                        ("[tiny]\ngrid = 2", "tiny.grid must be a table")):
+        bad.write_text(text + "\n")
+        with pytest.raises(ConfigError, match=match):
+            load_spec(bad, tiny="[tiny]" in text)
+
+
+def test_bad_seeds_are_refused_before_running():
+    for seeds in ([], [3, 3]):
+        with pytest.raises(ConfigError, match="seeds must be distinct"):
+            sweep(TINY, GRID, seeds, progress=None)
 
 
 def test_cli_sweep_tiny_writes_figures(tmp_path, capsys):
