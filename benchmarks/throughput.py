@@ -90,7 +90,7 @@ def generations(cfg, batch, steps, gens=2):
 
 def native(cfg, batch, steps, threads):
     from mujoco import rollout as mjr
-    m = body.configure(body.load_mj_model(), cfg.solver_iterations, cfg.ls_iterations)
+    m = body.configure(body.load_mj_model(), cfg)
     datas = [mujoco.MjData(m) for _ in range(threads)]
     qpos0, _ = body.start_pose("walk")
     d = mujoco.MjData(m)

@@ -74,11 +74,19 @@ def load_mj_model(path: str | os.PathLike | None = None) -> mujoco.MjModel:
     return m
 
 
-def configure(m: mujoco.MjModel, solver_iterations: int, ls_iterations: int) -> mujoco.MjModel:
-    """A copy of the model with the solver settings of a config (static in MJX)."""
+def configure(m: mujoco.MjModel, cfg) -> mujoco.MjModel:
+    """A copy of the model with a config's solver settings (static in MJX) and its actuators'
+    target range at +-`max_joint_speed` (the asset's range would clip faster targets). Refuses a
+    model whose time step is not the one trials and the oscillator are counted in."""
+    from mjx_quad.config import TIMESTEP
+    if abs(m.opt.timestep - TIMESTEP) > 1e-12:
+        raise AssetError(f"the model's time step is {m.opt.timestep:g} s; trials, the oscillator "
+                         f"and the policy are counted in steps of {TIMESTEP:g} s")
     m = _copy(m)
-    m.opt.iterations = solver_iterations
-    m.opt.ls_iterations = ls_iterations
+    m.opt.iterations = cfg.solver_iterations
+    m.opt.ls_iterations = cfg.ls_iterations
+    m.actuator_ctrllimited[:] = 1
+    m.actuator_ctrlrange[:] = (-cfg.max_joint_speed, cfg.max_joint_speed)
     return m
 
 

@@ -211,7 +211,7 @@ def _touching(legs: _Legs, geom_xpos, geom_zz, xp=np):
 def _native(cfg, genomes: np.ndarray, pert: rollout.Perturbation, phys: body.Physics,
             record: bool) -> dict[str, np.ndarray]:
     """K native trials stepped in lockstep; the policy of all K is one jitted call a step."""
-    base = body.configure(body.load_mj_model(), cfg.solver_iterations, cfg.ls_iterations)
+    base = body.configure(body.load_mj_model(), cfg)
     models = [body.apply_physics_native(base, phys, float(s)) for s in pert.friction_scale]
     legs = _legs(base)
     qpos0, qvel0 = body.start_pose(cfg.task)

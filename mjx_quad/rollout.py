@@ -96,8 +96,7 @@ def _warp_graph_mode(on_gpu: bool):
 def make_mjx_model(cfg, mj_model=None):
     """The config's MJX model (solver settings and `cfg.impl` applied), from the default asset if
     not given."""
-    m = body.configure(mj_model if mj_model is not None else body.load_mj_model(),
-                       cfg.solver_iterations, cfg.ls_iterations)
+    m = body.configure(mj_model if mj_model is not None else body.load_mj_model(), cfg)
     if cfg.impl == "jax":
         return mjx.put_model(m)
     if importlib.util.find_spec("warp") is None:

@@ -61,7 +61,7 @@ def test_saturated_servos_move_alike_on_c_and_mjx():
     enters neither engine's step (MJX's implicitfast kept it, which slowed saturated joints about
     5x against C). One step with every servo at full command, in the air and standing on the
     floor (settled on C first), gives the same joint velocities on both engines."""
-    m = body.configure(body.load_mj_model(), TINY.solver_iterations, TINY.ls_iterations)
+    m = body.configure(body.load_mj_model(), TINY)
     assert m.opt.integrator == mujoco.mjtIntegrator.mjINT_EULER
     qpos, _ = body.start_pose("walk")
     d = mujoco.MjData(m)

@@ -122,3 +122,23 @@ def test_missing_asset_and_names(tmp_path):
     lacking.write_text(body.ASSET.read_text().replace('name="rr_knee"', 'name="rr_elbow"'))
     with pytest.raises(AssetError, match="rr_knee"):
         body.load_mj_model(lacking)
+    other_dt = body.load_mj_model()
+    other_dt.opt.timestep = 0.01
+    with pytest.raises(AssetError, match="time step is 0.01"):
+        rollout.make_mjx_model(TINY, other_dt)
+
+
+def test_joint_speeds_above_the_assets_range_are_not_clipped():
+    """Targets reach +-max_joint_speed: the actuators' range follows the config (the asset's
+    own range, 6 rad/s, would clip a faster target without a word)."""
+    fast = dataclasses.replace(TINY, max_joint_speed=12.0)
+    mx = rollout.make_mjx_model(fast)
+    np.testing.assert_array_equal(np.asarray(mx.actuator_ctrlrange), [[-12.0, 12.0]] * 8)
+    phys = body.Physics(friction=jnp.float32(0.2), pitch=jnp.float32(0.0),
+                        strength=jnp.float32(1000.0))    # strong enough to show the target
+    m, d = rollout.trial_start(fast, mx, phys, rollout.initial_data(fast, mx, 1),
+                               jnp.zeros(8), jnp.zeros(8))
+    force = [np.asarray(rollout.physics_step(fast, m, d, jnp.full(8, u)).qfrc_actuator[6:])
+             for u in (6.0, 12.0)]
+    assert force[0].shape == (8,) and np.all(np.abs(force[0]) > 1)   # kv 4 x 6 rad/s
+    np.testing.assert_allclose(force[1], 2 * force[0], rtol=1e-4)
