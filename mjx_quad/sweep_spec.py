@@ -60,9 +60,6 @@ def load_spec(path, tiny: bool = False) -> SweepSpec:
     overrides = _table(raw, "config", path)
     grid = _table(raw, "grid", path)
     seeds = raw.get("seeds", 8)
-    if "seed" in overrides:
-        raise ConfigError(f"{path}: [config] seed is not used: a sweep runs seeds 0..seeds-1 "
-                          "(set the top-level `seeds` count)")
     if tiny:
         t = raw.get("tiny")
         if not isinstance(t, dict):
@@ -75,6 +72,9 @@ def load_spec(path, tiny: bool = False) -> SweepSpec:
         overrides.update(_table(t, "config", path, "tiny."))
         grid.update(_table(t, "grid", path, "tiny."))
         seeds = t.get("seeds", seeds)
+    if "seed" in overrides:
+        raise ConfigError(f"{path}: a config seed is not used: a sweep runs seeds 0..seeds-1 "
+                          "(set the `seeds` count)")
     if not isinstance(seeds, int) or isinstance(seeds, bool) or seeds < 1:
         raise ConfigError(f"{path}: seeds must be a positive integer, got {seeds!r}")
     try:

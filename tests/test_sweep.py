@@ -145,10 +145,11 @@ def test_bad_sweep_file_is_named(tmp_path):
                         ("grid = [1]", "grid must be a table"),
                         ("seeds = true", "seeds must be a positive integer"),
                         ("[config]\nseed = 4", "seed is not used"),
+                        ("[tiny.config]\nseed = 4", "seed is not used"),
                         ("[tiny]\ngrid = 2", "tiny.grid must be a table")):
         bad.write_text(text + "\n")
         with pytest.raises(ConfigError, match=match):
-            load_spec(bad, tiny="[tiny]" in text)
+            load_spec(bad, tiny="[tiny" in text)
 
 
 def test_bad_seeds_are_refused_before_running():
