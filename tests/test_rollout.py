@@ -131,14 +131,18 @@ def test_missing_asset_and_names(tmp_path):
 def test_joint_speeds_above_the_assets_range_are_not_clipped():
     """Targets reach +-max_joint_speed: the actuators' range follows the config (the asset's
     own range, 6 rad/s, would clip a faster target without a word)."""
+    import mujoco
     fast = dataclasses.replace(TINY, max_joint_speed=12.0)
     mx = rollout.make_mjx_model(fast)
     np.testing.assert_array_equal(np.asarray(mx.actuator_ctrlrange), [[-12.0, 12.0]] * 8)
-    phys = body.Physics(friction=jnp.float32(0.2), pitch=jnp.float32(0.0),
-                        strength=jnp.float32(1000.0))    # strong enough to show the target
-    m, d = rollout.trial_start(fast, mx, phys, rollout.initial_data(fast, mx, 1),
-                               jnp.zeros(8), jnp.zeros(8))
-    force = [np.asarray(rollout.physics_step(fast, m, d, jnp.full(8, u)).qfrc_actuator[6:])
-             for u in (6.0, 12.0)]
-    assert force[0].shape == (8,) and np.all(np.abs(force[0]) > 1)   # kv 4 x 6 rad/s
-    np.testing.assert_allclose(force[1], 2 * force[0], rtol=1e-4)
+
+    def force(m, target):       # velocity servo at rest, strong enough to show its target
+        m.actuator_forcerange[:] = (-1000.0, 1000.0)
+        d = mujoco.MjData(m)
+        d.ctrl[:] = target
+        mujoco.mj_forward(m, d)
+        return d.actuator_force.copy()
+
+    asset = body.load_mj_model()
+    np.testing.assert_allclose(force(asset, 12.0), 4 * 6.0)       # kv 4, clipped at 6 rad/s
+    np.testing.assert_allclose(force(body.configure(asset, fast), 12.0), 4 * 12.0)
