@@ -136,8 +136,6 @@ def _evolve(args) -> int:
             raise CheckpointError(f"cannot resume {args.resume} with other settings: "
                                   f"{'; '.join(diff)} (leave the options out to use the run's)")
         out = Path(args.out or args.resume)
-        if out.resolve() != Path(args.resume).resolve() and (out / "result.json").exists():
-            raise ConfigError(f"{out} already holds a result: choose another -o")
         what = f"resuming {args.resume}"
     else:
         cfg = _config(args)
@@ -148,9 +146,10 @@ def _evolve(args) -> int:
         if checkpoint.has_checkpoints(out):
             raise ConfigError(f"{out} already holds a run: continue it with --resume {out}, or "
                               f"choose another -o")
-        if (out / "result.json").exists():
-            raise ConfigError(f"{out} already holds a result: choose another -o")
         what = f"preset {args.preset or DEFAULT_PRESET}"
+    in_place = args.resume and out.resolve() == Path(args.resume).resolve()
+    if not in_place and (out / "result.json").exists():
+        raise ConfigError(f"{out} already holds a result: choose another -o")
     print(f"mjx-quad: {what}: population {cfg.population}, {cfg.generations} "
           f"generations, {cfg.trial_seconds:g} s trials x {cfg.trials}, inputs {cfg.inputs} "
           f"({cfg.num_weights} weights), seed {cfg.seed} -> {out}", flush=True)

@@ -265,6 +265,19 @@ def test_damaged_newest_checkpoint_is_reported_and_the_previous_used(ck_run, tmp
     assert_same_run(result, again)
 
 
+def _copy_with_extra(run: Path, dest: Path, key: str, saved, value) -> Path:
+    """A copy of a run directory whose checkpoints' `extra[key]` (checked to be `saved`) is
+    rewritten to `value`."""
+    shutil.copytree(run, dest)
+    for step in ckpt.list_steps(dest):
+        meta_file = dest / ckpt.SUBDIR / str(step) / "meta" / "metadata"
+        meta = json.loads(meta_file.read_text())
+        assert meta["extra"][key] == saved
+        meta["extra"][key] = value
+        meta_file.write_text(json.dumps(meta))
+    return dest
+
+
 def test_resume_refuses_other_configs_and_foreign_directories(ck_run, tmp_path):
     result, d, _ = ck_run
     for field, value in (("population", 8), ("inputs", "full"), ("generations", 10),
@@ -277,25 +290,12 @@ def test_resume_refuses_other_configs_and_foreign_directories(ck_run, tmp_path):
     with pytest.raises(ckpt.CheckpointError, match="already holds checkpoints"):
         evolve(CK, progress=None, checkpoint_dir=d)
     # checkpoints whose model fingerprint is not this run's body are refused
-    other = tmp_path / "other"
-    shutil.copytree(d, other)
-    for step in ckpt.list_steps(other):
-        meta_file = other / ckpt.SUBDIR / str(step) / "meta" / "metadata"
-        meta = json.loads(meta_file.read_text())
-        assert meta["extra"]["model"] == evolution.default_model_digest(CK)
-        meta["extra"]["model"] = "0" * 64
-        meta_file.write_text(json.dumps(meta))
+    other = _copy_with_extra(d, tmp_path / "other", "model",
+                             evolution.default_model_digest(CK), "0" * 64)
     with pytest.raises(ckpt.CheckpointError, match="another body or solver model"):
         evolve(CK, progress=None, resume=other)
     # checkpoints saved on another kind of device resume with a warning that says so
-    moved = tmp_path / "moved"
-    shutil.copytree(d, moved)
-    for step in ckpt.list_steps(moved):
-        meta_file = moved / ckpt.SUBDIR / str(step) / "meta" / "metadata"
-        meta = json.loads(meta_file.read_text())
-        assert meta["extra"]["backend"] == jax.default_backend()
-        meta["extra"]["backend"] = "elsewhere"
-        meta_file.write_text(json.dumps(meta))
+    moved = _copy_with_extra(d, tmp_path / "moved", "backend", jax.default_backend(), "elsewhere")
     lines = []
     evolve(CK, progress=lines.append, resume=moved)
     assert lines[0].startswith("warning") and "saved on elsewhere" in lines[0]
