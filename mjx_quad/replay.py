@@ -50,6 +50,7 @@ class Trajectory:
     shin_contacts: np.ndarray  # (T, 4) bool: shin touches the floor (a leg walking on its knee)
     final_qpos: np.ndarray  # (15,) after the last step
     final_qvel: np.ndarray  # (14,)
+    peak_speed_sq: float    # the torso's peak squared linear speed over the trial (m^2/s^2)
 
     @property
     def torso_pos(self) -> np.ndarray:
@@ -69,7 +70,7 @@ class Trajectory:
 
     @property
     def unstable(self) -> bool:
-        return bool(_unstable(self.final_qpos, self.final_qvel))
+        return bool(_unstable(self.final_qpos, self.final_qvel, self.peak_speed_sq))
 
     @property
     def distance(self) -> float:
@@ -85,12 +86,10 @@ class Trajectory:
         return self.distance / self.duration
 
 
-def _unstable(q: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """rollout's instability test on (..., 15) / (..., 14) final states."""
-    finite = np.all(np.isfinite(q), -1) & np.all(np.isfinite(v), -1)
+def _unstable(q: np.ndarray, v: np.ndarray, peak_speed_sq) -> np.ndarray:
+    """rollout's instability test on (..., 15) / (..., 14) final states and peak speeds."""
     with np.errstate(invalid="ignore"):
-        ok = (np.abs(q[..., 0]) < 50) & (np.abs(q[..., 1]) < 50) & (q[..., 2] > -1) & (q[..., 2] < 5)
-    return ~(finite & ok)
+        return rollout.is_unstable(q, v, np.asarray(peak_speed_sq), xp=np)
 
 
 def single_perturbation(qpos=None, qvel=None, friction_scale: float = 1.0) -> rollout.Perturbation:
@@ -127,7 +126,8 @@ def replay(cfg, genome, engine: str = "native", perturb: rollout.Perturbation | 
     rec = {k: np.asarray(v)[0] for k, v in rec.items()}
     return Trajectory(engine=engine, time=np.arange(cfg.steps) * TIMESTEP,
                       contacts=rec.pop("contacts").astype(bool),
-                      shin_contacts=rec.pop("shin_contacts").astype(bool), **rec)
+                      shin_contacts=rec.pop("shin_contacts").astype(bool),
+                      peak_speed_sq=float(rec.pop("peak_speed_sq")), **rec)
 
 
 def distances(cfg, genome, pert: rollout.Perturbation, engine: str = "native",
@@ -145,7 +145,7 @@ def distances(cfg, genome, pert: rollout.Perturbation, engine: str = "native",
     else:
         rec = _mjx_final(cfg, np.ascontiguousarray(genomes), pert, phys)
     q, v = rec["final_qpos"], rec["final_qvel"]
-    bad = _unstable(q, v)
+    bad = _unstable(q, v, rec["peak_speed_sq"])
     x0 = np.float32(body.start_pose(cfg.task)[0][0])
     return np.where(bad, 0.0, q[:, 0] - x0), bad
 
@@ -228,9 +228,11 @@ def _native(cfg, genomes: np.ndarray, pert: rollout.Perturbation, phys: body.Phy
     g = jnp.asarray(genomes)
     names = ("qpos", "qvel", "osc", "inputs", "outputs", "contacts", "shin_contacts")
     rec = {n: [] for n in names} if record else None
+    peak = np.zeros(len(datas))
     for i in range(cfg.steps):
         qpos = np.stack([d.qpos for d in datas])
         qvel = np.stack([d.qvel for d in datas])
+        peak = np.maximum(peak, rollout.torso_speed_sq(qvel))
         u, osc, x, out = jax.device_get(step(g, np.int32(i), qpos.astype(np.float32),
                                              qvel.astype(np.float32), grav, fric, strength))
         for j, (m, d) in enumerate(zip(models, datas)):
@@ -243,8 +245,9 @@ def _native(cfg, genomes: np.ndarray, pert: rollout.Perturbation, phys: body.Phy
                          ("outputs", out), ("contacts", np.stack([f for f, _ in touch])),
                          ("shin_contacts", np.stack([h for _, h in touch]))):
                 rec[n].append(v)
-    final = {"final_qpos": np.stack([d.qpos.copy() for d in datas]),
-             "final_qvel": np.stack([d.qvel.copy() for d in datas])}
+    final_qvel = np.stack([d.qvel.copy() for d in datas])
+    final = {"final_qpos": np.stack([d.qpos.copy() for d in datas]), "final_qvel": final_qvel,
+             "peak_speed_sq": np.maximum(peak, rollout.torso_speed_sq(final_qvel))}
     if not record:
         return final
     return {**{n: np.stack(v, axis=1) for n, v in rec.items()}, **final}
@@ -260,19 +263,21 @@ def _mjx_trial(cfg, mx, phys, legs, record, d0, genome, pert_qpos, pert_qvel, fr
     m, d = rollout.trial_start(cfg, mx, phys, d0, pert_qpos, pert_qvel, friction_scale)
     grav = body.gravity(phys.pitch)
 
-    def step(d, i):
+    def step(carry, i):
+        d, peak = carry
         u, osc, x, out = _policy_record(cfg, genome, i, d.qpos, d.qvel, grav, phys.friction,
                                         phys.strength)
         d2 = rollout.physics_step(cfg, m, d, u)
+        carry = (d2, jnp.maximum(peak, rollout.torso_speed_sq(d2.qvel)))
         if not record:
-            return d2, None
+            return carry, None
         # d2's kinematics are those of the state d
         foot, shin = _touching(legs, d2.geom_xpos, d2.geom_xmat[:, 2, 2], jnp)
-        return d2, {"qpos": d.qpos, "qvel": d.qvel, "osc": osc, "inputs": x, "outputs": out,
-                    "contacts": foot, "shin_contacts": shin}
+        return carry, {"qpos": d.qpos, "qvel": d.qvel, "osc": osc, "inputs": x, "outputs": out,
+                       "contacts": foot, "shin_contacts": shin}
 
-    d, rec = jax.lax.scan(step, d, jnp.arange(cfg.steps))
-    return {**(rec or {}), "final_qpos": d.qpos, "final_qvel": d.qvel}
+    (d, peak), rec = jax.lax.scan(step, (d, jnp.float32(0)), jnp.arange(cfg.steps))
+    return {**(rec or {}), "final_qpos": d.qpos, "final_qvel": d.qvel, "peak_speed_sq": peak}
 
 
 @functools.lru_cache(maxsize=16)
@@ -301,4 +306,4 @@ def _mjx_final(cfg, genomes: np.ndarray, pert: rollout.Perturbation, phys) -> di
         idx = np.minimum(np.arange(a, a + MJX_BATCH), k - 1)   # pad by repeating the last
         p = jax.tree.map(lambda x: np.asarray(x)[idx], pert)
         outs.append(jax.device_get(run(phys, jnp.asarray(genomes[idx]), p)))
-    return {f: np.concatenate([o[f] for o in outs])[:k] for f in ("final_qpos", "final_qvel")}
+    return {f: np.concatenate([o[f] for o in outs])[:k] for f in ("final_qpos", "final_qvel", "peak_speed_sq")}

@@ -6,8 +6,10 @@ Fitness, walking: (forward x displacement of the torso)^2, zero for backward mot
 Fitness, standing: the torso's mean height over the second half of the trial, as a fraction of
 the way from folded (0) to standing straight (1), clipped to [0, 1.5]. It rewards getting up and
 staying up; starting folded, doing nothing scores 0.
-A trial whose state becomes NaN/inf or leaves a plausible range (|x|, |y| > 50 m, z outside
-[-1, 5] m) is *unstable*: it scores 0 and is counted, so NaN never reaches selection.
+A trial whose final state is NaN/inf or outside a plausible range (|x|, |y| > 50 m, z outside
+[-1, 5] m), or whose torso at any step moved faster than `MAX_SPEED`, is *unstable*: it scores 0
+and is counted, so NaN never reaches selection, and neither does a solver glitch that flings the
+robot forward and leaves it within range.
 """
 
 from __future__ import annotations
@@ -25,6 +27,23 @@ from mujoco import mjx
 from mjx_quad import body, policy, solver_loop
 from mjx_quad.config import TIMESTEP, MissingPackageError
 from mjx_quad.pytree import pytree_dataclass
+
+
+MAX_SPEED = 20.0   # m/s; evolved walkers' torsos peak near 1.6 m/s, a 5 m fall lands at 10 m/s
+
+
+def torso_speed_sq(qvel):
+    """Squared linear speed of the torso, (...,) from (..., 14) joint velocities."""
+    return qvel[..., 0] ** 2 + qvel[..., 1] ** 2 + qvel[..., 2] ** 2
+
+
+def is_unstable(q, v, peak_speed_sq, xp=jnp):
+    """The instability test (module docstring) on final states q (..., 15), v (..., 14) and the
+    trial's peak squared torso speed (...); `xp` is jax.numpy or numpy. NaN anywhere fails it."""
+    finite = xp.all(xp.isfinite(q), -1) & xp.all(xp.isfinite(v), -1)
+    ok = ((xp.abs(q[..., 0]) < 50) & (xp.abs(q[..., 1]) < 50) & (q[..., 2] > -1) & (q[..., 2] < 5)
+          & (peak_speed_sq < MAX_SPEED ** 2))
+    return ~(finite & ok)
 
 
 @pytree_dataclass
@@ -201,18 +220,18 @@ def _trial(cfg, mx, phys, d0, genome, pert_qpos, pert_qvel, friction_scale):
     half = steps // 2
 
     def step(carry, i):
-        d, height_sum = carry
+        d, height_sum, peak = carry
         u = policy.control(cfg, ctrl, i * TIMESTEP, d.qpos, d.qvel, grav, phys.friction,
                            phys.strength)
         d = physics_step(cfg, m, d, u)
         height_sum = height_sum + jnp.where(i >= half, d.qpos[2], 0.0)
-        return (d, height_sum), None
+        return (d, height_sum, jnp.maximum(peak, torso_speed_sq(d.qvel))), None
 
-    (d, height_sum), _ = jax.lax.scan(step, (d, jnp.float32(0)), jnp.arange(steps),
-                                         unroll=cfg.unroll)
+    zero = jnp.float32(0)
+    (d, height_sum, peak), _ = jax.lax.scan(step, (d, zero, zero), jnp.arange(steps),
+                                               unroll=cfg.unroll)
     q = d.qpos
-    unstable = ~(jnp.all(jnp.isfinite(q)) & jnp.all(jnp.isfinite(d.qvel))
-                 & (jnp.abs(q[0]) < 50) & (jnp.abs(q[1]) < 50) & (q[2] > -1) & (q[2] < 5))
+    unstable = is_unstable(q, d.qvel, peak)
     distance = jnp.where(unstable, 0.0, q[0] - x0)
     if cfg.task == "walk":
         fitness = jnp.maximum(distance, 0.0) ** 2

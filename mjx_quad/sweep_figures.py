@@ -37,7 +37,9 @@ def final_fitness_figure(sr: SweepResult, path) -> Path:
         ax.set_xlabel(axis or "point")
         if not axis:
             ax.set_xticks(x, [sr.point_label(p) for p in range(len(stats))], rotation=20, fontsize=7)
-    fig.suptitle(f"{sr.name}: mean and 95% CI over {len(sr.seeds)} seeds a point")
+    n = len(sr.seeds)
+    fig.suptitle(f"{sr.name}: mean and 95% CI over {n} seeds a point" if n > 1
+                 else f"{sr.name}: one seed a point (no confidence interval)")
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)

@@ -33,11 +33,12 @@ STAND_SUCCESS = 0.8   # standing fitness that counts as a stable stand (0 folded
 
 
 def mean_ci95(x) -> tuple[float, float]:
-    """Mean and half-width of its 95% confidence interval (Student t; 0 for one sample)."""
+    """Mean and half-width of its 95% confidence interval (Student t; NaN for one sample: a
+    single seed says nothing about the spread)."""
     x = np.asarray(x, float)
     n = len(x)
     if n < 2:
-        return float(x.mean()) if n else math.nan, 0.0
+        return float(x.mean()) if n else math.nan, math.nan
     return float(x.mean()), float(_t975(n - 1) * x.std(ddof=1) / math.sqrt(n))
 
 

@@ -146,3 +146,34 @@ def test_joint_speeds_above_the_assets_range_are_not_clipped():
     asset = body.load_mj_model()
     np.testing.assert_allclose(force(asset, 12.0), 4 * 6.0)       # kv 4, clipped at 6 rad/s
     np.testing.assert_allclose(force(body.configure(asset, fast), 12.0), 4 * 12.0)
+
+
+def test_a_flung_robot_is_unstable_though_it_ends_in_range(genomes, monkeypatch):
+    """A solver glitch can fling the robot and leave it within the 50 m box: the peak torso speed
+    over the trial (not the final state alone) marks it unstable, scored 0, in MJX and natively."""
+    from mjx_quad import replay
+    pose = body.start_pose
+    fling = lambda task: (pose(task)[0], np.r_[rollout.MAX_SPEED + 5.0, np.zeros(13)])
+    monkeypatch.setattr(body, "start_pose", fling)
+    c = dataclasses.replace(TINY, trial_seconds=0.15)
+    out = jax.jit(lambda g: rollout.simulate(c, rollout.make_mjx_model(c),
+                                             body.physics_from_config(c), g,
+                                             rollout.no_perturbation(g.shape[0])))(
+        jnp.asarray(genomes[:2]))
+    assert np.all(np.asarray(out.unstable)) and np.all(np.asarray(out.distance) == 0)
+    traj = replay.replay(c, genomes[0], "native")
+    assert 1.0 < traj.final_qpos[0] < 50                     # it ends in range ...
+    assert traj.peak_speed_sq > rollout.MAX_SPEED ** 2 and traj.unstable and traj.distance == 0
+    monkeypatch.setattr(body, "start_pose", pose)
+    calm = replay.replay(c, genomes[0], "native")
+    assert 0 < calm.peak_speed_sq < 4 and not calm.unstable
+
+
+def test_instability_test_is_the_same_in_numpy_and_jax():
+    q = np.zeros((4, 15), np.float32); q[:, 2] = 0.3
+    v = np.zeros((4, 14), np.float32)
+    peak = np.array([0.0, rollout.MAX_SPEED ** 2 * 1.01, np.nan, 1.0], np.float32)
+    q[3, 0] = 60.0
+    want = [False, True, True, True]
+    np.testing.assert_array_equal(rollout.is_unstable(q, v, peak, xp=np), want)
+    np.testing.assert_array_equal(np.asarray(rollout.is_unstable(q, v, peak)), want)

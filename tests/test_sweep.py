@@ -109,7 +109,8 @@ def test_sweep_result_round_trip_and_stats(four_runs, tmp_path):
 def test_statistics_helpers():
     m, ci = mean_ci95([1.0, 2.0, 3.0])
     assert m == 2.0 and ci == pytest.approx(4.303 * 1.0 / np.sqrt(3), rel=1e-4)
-    assert mean_ci95([5.0]) == (5.0, 0.0)
+    m, ci = mean_ci95([5.0])
+    assert m == 5.0 and np.isnan(ci)          # one seed: no interval, not a zero-width one
     assert plateau_generation(np.array([0.0, 0.5, 0.96, 1.0])) == 2
 
 
