@@ -174,9 +174,15 @@ def _policy_record(cfg, genome, i, qpos, qvel, grav, friction, strength):
     return u, osc, x, out
 
 
-@functools.lru_cache(maxsize=16)
 def _native_policy_fn(cfg):
-    """Jitted policy for K robots at once: (K, G) genomes, step i, (K, 15), (K, 14) states."""
+    """Jitted policy for K robots at once: (K, G) genomes, step i, (K, 15), (K, 14) states;
+    one per compiled-program config (`evolution._program_config`: not per seed, friction, ...)."""
+    from mjx_quad import evolution
+    return _native_policy_for(evolution._program_config(cfg))
+
+
+@functools.lru_cache(maxsize=16)
+def _native_policy_for(cfg):
     fn = functools.partial(_policy_record, cfg)
     return xla.jit(jax.vmap(fn, in_axes=(0, None, 0, 0, None, None, None)))
 
@@ -280,8 +286,14 @@ def _mjx_trial(cfg, mx, phys, legs, record, d0, genome, pert_qpos, pert_qvel, fr
     return {**(rec or {}), "final_qpos": d.qpos, "final_qvel": d.qvel, "peak_speed_sq": peak}
 
 
-@functools.lru_cache(maxsize=16)
 def _mjx_fn(cfg, record: bool):
+    """Jitted MJX trials of `cfg`, recorded or not: one per compiled-program config, as evolve's."""
+    from mjx_quad import evolution
+    return _mjx_fn_for(evolution._program_config(cfg), record)
+
+
+@functools.lru_cache(maxsize=16)
+def _mjx_fn_for(cfg, record: bool):
     from mjx_quad import evolution   # its compiled-model cache, shared with evolve()
     mx = evolution._default_model(cfg)
     legs = _legs(body.load_mj_model())

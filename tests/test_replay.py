@@ -119,3 +119,14 @@ def test_bad_engine_and_genome():
         replay.replay(TINY, np.zeros(TINY.genome_size), engine="ode")
     with pytest.raises(ValueError, match="shape"):
         replay.replay(TINY, np.zeros(5))
+
+
+def test_replay_programs_are_shared_across_seeds_and_floors():
+    """Replaying another seed's or another floor's walker re-uses the compiled trials (the
+    physics comes in as an argument): only program-shaping fields compile anew."""
+    import dataclasses
+    other = dataclasses.replace(TINY, seed=11, generations=9, friction=0.4, retrials=5)
+    assert replay._mjx_fn(other, False) is replay._mjx_fn(TINY, False)
+    assert replay._native_policy_fn(other) is replay._native_policy_fn(TINY)
+    longer = dataclasses.replace(TINY, trial_seconds=1.0)
+    assert replay._mjx_fn(longer, False) is not replay._mjx_fn(TINY, False)
