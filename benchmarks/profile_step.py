@@ -7,6 +7,7 @@ by the kernels themselves (a lever: cheaper ones).
 
 Variants, in one process (XLA flags such as command buffers need a process each):
   default   the rollout as the config runs it
+  (all but default, sums and takes with static_sums off, so each variant changes one lever)
   loop      MJX-JAX's solver trips in a loop (`unroll_solver=False`, the default on a CPU), with
             MJX's zoom line search (as straight and cg)
   straight  the solver's and line search's trips with no loop (`unroll_solver=True`, the GPU's)
@@ -54,14 +55,17 @@ from mujoco import mjx  # noqa: E402  (after mjx_quad, which hides MJX's Warp no
 import throughput  # noqa: E402  (benchmarks/throughput.py: the same rollout program)
 
 # Each variant's Config fields (those it leaves out are the config's own).
-_MJX_ZOOM = {"line_search": "zoom", "fused_newton": False}
+# static_sums is off in all but the last two, so each step of the list changes one lever.
+_MJX_ZOOM = {"line_search": "zoom", "fused_newton": False, "static_sums": False}
 SETTINGS = {
     "default": {},
     "loop": {"unroll_solver": False, **_MJX_ZOOM},
     "straight": {"unroll_solver": True, **_MJX_ZOOM},
     "cg": _MJX_ZOOM,
-    "exact": {"unroll_solver": True, "line_search": "exact", "fused_newton": False},
-    "fused": {"unroll_solver": True, "line_search": "exact", "fused_newton": "gradient"},
+    "exact": {"unroll_solver": True, "line_search": "exact", "fused_newton": False,
+              "static_sums": False},
+    "fused": {"unroll_solver": True, "line_search": "exact", "fused_newton": "gradient",
+              "static_sums": False},
     "solver": {"unroll_solver": True, "line_search": "exact", "fused_newton": True,
                "static_sums": False},
     "sums": {"unroll_solver": True, "line_search": "exact", "fused_newton": True,

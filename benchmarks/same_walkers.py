@@ -3,13 +3,17 @@
 the setting off and on. A setting that changes only rounding (e.g. `static_sums`) must leave
 each walker's mean distance unchanged within the re-trials' noise; single trajectories are
 chaotic, so means are compared. Both values run the same perturbed re-trials, so the test is
-paired: the mean of the per-trial differences within 3 of its standard errors. Champion i is
-taken to be seed i's, as `walkers.py` writes them; `--set` gives the other fields its run set.
+paired: the mean of the per-trial differences within 3 of its standard errors. Each champion is
+re-tried under its own run's config (seed, physics, grid point), which `walkers.py` saves beside
+it; a file without them (before session 18) is taken to hold seeds 0, 1, ... of `--preset`.
+`--set` overrides fields of those configs.
 
     python benchmarks/same_walkers.py CHAMPIONS.npz --setting static_sums --values false true
 """
 
 import argparse
+import dataclasses
+import json
 import sys
 import time
 from pathlib import Path
@@ -17,7 +21,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
-from mjx_quad import preset  # noqa: E402
+from mjx_quad import Config, preset  # noqa: E402
 from mjx_quad.cli import parse_assignments, parse_value  # noqa: E402
 from mjx_quad.evolution import retrial  # noqa: E402
 
@@ -32,7 +36,15 @@ def main() -> None:
     ap.add_argument("--set", action="append", default=[], help="Config field=value of the run")
     a = ap.parse_args()
     over = parse_assignments(a.set)
-    genomes = np.load(a.champions)["genome"]
+    data = np.load(a.champions)
+    genomes = data["genome"]
+    if "config" in data:
+        configs = [Config.from_dict(json.loads(str(c))) for c in data["config"]]
+        if len(configs) != len(genomes):
+            sys.exit(f"{a.champions}: {len(genomes)} champions but {len(configs)} configs")
+    else:
+        print(f"{a.champions} holds no configs: champion i is taken as seed i of --preset {a.preset}")
+        configs = [preset(a.preset, seed=i) for i in range(len(genomes))]
     values = [parse_value(v) for v in a.values]
     import jax
     print(f"{len(genomes)} champions of {a.champions}, {a.retrials} re-trials each, "
@@ -42,8 +54,9 @@ def main() -> None:
     print("| seed | " + " | ".join(heads) + " | paired difference +- SE (m) | agree |\n|"
           + "---|" * 5)
     t0, rows = time.perf_counter(), []
-    for seed, genome in enumerate(genomes):
-        s = [retrial(preset(a.preset, seed=seed, **{**over, a.setting: v}), genome, a.retrials)
+    for c, genome in zip(configs, genomes):
+        seed = c.seed
+        s = [retrial(dataclasses.replace(c, **{**over, a.setting: v}), genome, a.retrials)
              for v in values]
         diff = np.asarray(s[1]["distances"]) - np.asarray(s[0]["distances"])
         se = diff.std(ddof=1) / np.sqrt(diff.size)

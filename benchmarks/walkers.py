@@ -15,6 +15,7 @@ then judged on 16 held-out re-trials, and its distance is its unperturbed trial.
 
 import argparse
 import dataclasses
+import json
 import sys
 import time
 from pathlib import Path
@@ -77,7 +78,8 @@ def main() -> None:
                  genome=np.stack([c["genome"] for c in champs]),
                  distance=np.array([c["distance"] for c in champs]),
                  retrial_mean=np.array([c["retrial"]["mean"] for c in champs]),
-                 candidate=np.array([c["candidate"] for c in champs]))
+                 candidate=np.array([c["candidate"] for c in champs]),
+                 config=np.array([json.dumps(r.config.to_dict()) for r in results]))
     print(f"\n{a.preset} preset {over} grid {grid}, {a.seeds} seeds x {a.generations} generations, "
           f"{len(configs)} runs, judged under {judge or 'the run config'}, device {jax.devices()[0].device_kind}, wall {wall:.0f} s")
     for p_i, point in enumerate(grid_points(grid)):

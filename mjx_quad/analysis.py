@@ -92,8 +92,9 @@ def period_experiment(cfg, genome, factors=PERIOD_FACTORS, engine: str = "native
 
 def gait_of(traj: replay.Trajectory) -> dict:
     """Gait class from the feet, and from feet-or-shins (a robot walking on its knees)."""
-    feet = gait.classify(traj.contacts, TIMESTEP)
-    legs = gait.classify(traj.contacts | traj.shin_contacts, TIMESTEP)
+    z = traj.torso_pos[:, 2]
+    feet = gait.classify(traj.contacts, TIMESTEP, torso_height=z)
+    legs = gait.classify(traj.contacts | traj.shin_contacts, TIMESTEP, torso_height=z)
     return {"feet": feet.name, "feet_detail": feet.describe(), "legs": legs.name,
             "legs_detail": legs.describe()}
 
@@ -151,14 +152,25 @@ def analyze(result, out_dir: str | os.PathLike, engine: str = "native",
 
 
 def founder_stats(history: np.ndarray) -> dict:
-    """How much the best genome's oscillator genes move after the first fifth of the run,
-    against the range they span in generation 0's population draw (init ranges)."""
+    """How much the best genome's oscillator genes move after the first fifth of the run: the
+    period's standard deviation (s) and the two phase offsets' circular one (fractions of a
+    period: the offsets wrap at 1, so 0.99 and 0.01 are 0.02 apart), and how many generations
+    changed any of them."""
     h = np.asarray(history)
     start = max(1, len(h) // 5)
     late = h[start:, -3:]
-    return {"from_generation": int(start),
-            "oscillator_std_after": late.std(axis=0).tolist() if len(late) else [0.0] * 3,
+    spread = [0.0] * 3
+    if len(late):
+        spread = [float(late[:, 0].std())] + [circular_std(late[:, k]) for k in (1, 2)]
+    return {"from_generation": int(start), "oscillator_std_after": spread,
             "oscillator_changes": int(np.sum(np.any(np.diff(h[:, -3:], axis=0) != 0, axis=1)))}
+
+
+def circular_std(x) -> float:
+    """Circular standard deviation of phases `x` in fractions of a cycle (as the std for small
+    spreads, and unchanged by wrapping any of them by whole cycles)."""
+    r = min(abs(np.mean(np.exp(2j * np.pi * np.asarray(x, float)))), 1.0)
+    return float(np.sqrt(-2 * np.log(max(r, 1e-300))) / (2 * np.pi))
 
 
 def _recorded_distance(result) -> float | None:

@@ -21,7 +21,10 @@ stance's. Then, with a tolerance of `tol` (1/8 of a stride):
   neither pair half a stride apart, at least one split: gallop (transverse, rotary, half-bound)
   anything else, legs at different rhythms, a leg that does not step, or phases that wander
   (circular concentration < `min_regularity`): irregular
-  no leg steps: stand if the feet are down most of the time, none otherwise (fallen, airborne)
+  no leg steps (3 touchdowns): few_steps if some foot touches down at all (a record of fewer
+  than three strides: too short or too slow a stride to tell), else stand if the feet are down
+  most of the time, lying if so but the torso (when its height is given) is nearer the floor
+  than half way from folded to standing, none otherwise (airborne, or down on its shins)
 
 Legs are in body.LEGS order: FL, FR, RL, RR.
 """
@@ -32,8 +35,12 @@ import dataclasses
 
 import numpy as np
 
-GAITS = ("walk", "amble", "trot", "pace", "bound", "pronk", "gallop", "irregular", "stand",
-         "none")
+from mjx_quad.body import FOLDED_HEIGHT, STAND_HEIGHT
+
+LYING_HEIGHT = (FOLDED_HEIGHT + STAND_HEIGHT) / 2   # m; torso centre below it: not standing
+
+GAITS = ("walk", "amble", "trot", "pace", "bound", "pronk", "gallop", "irregular", "few_steps",
+         "stand", "lying", "none")
 FL, FR, RL, RR = range(4)
 
 # canonical touchdown phases (FL, FR, RL, RR), fractions of a stride
@@ -58,7 +65,8 @@ class Gait:
 
     def describe(self) -> str:
         if not np.isfinite(self.period):
-            return f"{self.name} (no stepping; duty {np.round(self.duty, 2).tolist()})"
+            why = "fewer than 3 strides" if self.name == "few_steps" else "no stepping"
+            return f"{self.name} ({why}; duty {np.round(self.duty, 2).tolist()})"
         ph = ", ".join(f"{p:.2f}" for p in self.phase)
         return (f"{self.name}: stride {self.period:.2f} s, phases FL/FR/RL/RR {ph}, "
                 f"duty {self.duty.mean():.2f}, regularity {self.regularity:.2f}")
@@ -134,14 +142,19 @@ def _relative_phase(td: np.ndarray, ref: np.ndarray) -> np.ndarray:
 
 def classify(contacts: np.ndarray, dt: float, skip: float = 0.25, tol: float = 0.125,
              min_regularity: float = 0.8, min_contact_s: float = 0.02, merge_gap: float = 0.12,
-             min_stance: float = 0.1) -> Gait:
+             min_stance: float = 0.1, torso_height: np.ndarray | None = None) -> Gait:
     """The gait of (T, 4) bool foot contacts sampled every `dt` seconds (see module doc). A leg
     steps with `MIN_TOUCHDOWNS` touchdowns after the skip, so a record of fewer strides (a trial
-    of a second or two) reads as "stand" or "none" whatever the legs do."""
+    of a second or two) reads as "few_steps". `torso_height` (T,), when given, tells "stand"
+    from "lying" by its median after the skip."""
     c = np.asarray(contacts, bool)
     if c.ndim != 2 or c.shape[1] != 4:
         raise ValueError(f"contacts must have shape (T, 4); got {c.shape}")
-    c = c[int(skip * len(c)):]
+    first = int(skip * len(c))
+    c = c[first:]
+    if len(c) < 2:
+        raise ValueError(f"contacts hold {len(c)} record(s) after the first {skip:g} is skipped: "
+                         "too short to classify")
     n_min = round(min_contact_s / dt)
     stride = stride_period(c, dt) / dt          # records; nan if nothing is periodic
     fine = debounce(c, n_min)
@@ -165,7 +178,12 @@ def classify(contacts: np.ndarray, dt: float, skip: float = 0.25, tol: float = 0
                     regularity=float(regularity), stepping=stepping)
 
     if not any(stepping):
-        return gait("stand" if duty.mean() >= 0.5 else "none")
+        if any(len(t) for t in td):
+            return gait("few_steps")
+        if duty.mean() < 0.5:
+            return gait("none")
+        low = torso_height is not None and np.median(np.asarray(torso_height)[first:]) < LYING_HEIGHT
+        return gait("lying" if low else "stand")
     intervals = [np.diff(t) * dt for t in td if len(t) >= MIN_TOUCHDOWNS]
     leg_period = np.array([np.median(iv) for iv in intervals])
     period = float(np.median(leg_period))

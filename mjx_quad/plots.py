@@ -59,7 +59,7 @@ def neural_traces(traj, cfg, path=None, seconds: float = 3.0):
         ax.plot(t, traj.joint_pos[keep, 2 * leg], "--", color="tab:blue", label="hip angle (rad)")
         ax.plot(t, traj.joint_pos[keep, 2 * leg + 1], "--", color="tab:green",
                 label="knee angle (rad)")
-        ax.set_ylabel(LEG_NAMES[leg])
+        ax.set_ylabel(f"{LEG_NAMES[leg]}\nsignal (-1..1), angle (rad)")
         ax.axhline(0, color="grey", lw=0.5)
     axes[0].legend(loc="upper right", fontsize=7, ncol=5)
     axes[-1].set_xlabel("time (s)")
@@ -127,11 +127,17 @@ def gene_drift(best_genome_history, path=None):
     fig.colorbar(im, ax=ax0, label="weight")
     ax0.set_ylabel("weight gene")
     ax0.set_title("gene drift of the best genome of each generation")
-    for k, (name, color) in enumerate(zip(OSC_GENES, ("tab:red", "tab:green", "tab:purple"))):
-        ax1.plot(gens, h[:, -3 + k], "o-", ms=3, color=color, label=name)
+    ax1.plot(gens, h[:, -3], "o-", ms=3, color="tab:red", label=OSC_GENES[0])
+    ax1.set_ylabel("period (s)", color="tab:red")
+    ax2 = ax1.twinx()
+    for k, color in ((1, "tab:green"), (2, "tab:purple")):
+        # offsets wrap at 1: unwrapped, a drift across 0 is a line, not a jump of 1
+        ax2.plot(gens, np.unwrap(h[:, -3 + k], period=1.0), "o-", ms=3, color=color,
+                 label=OSC_GENES[k])
+    ax2.set_ylabel("offset (periods, unwrapped)")
     ax1.set_xlabel("generation")
-    ax1.set_ylabel("oscillator gene")
-    ax1.legend(fontsize=8, ncol=3)
+    lines = ax1.get_legend_handles_labels(), ax2.get_legend_handles_labels()
+    ax1.legend(lines[0][0] + lines[1][0], lines[0][1] + lines[1][1], fontsize=8, ncol=3)
     return _save(fig, path)
 
 

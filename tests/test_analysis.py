@@ -3,7 +3,7 @@ import json
 import numpy as np
 import pytest
 
-from mjx_quad import body, cli, render
+from mjx_quad import body, cli, gait, render
 from mjx_quad.replay import replay
 
 from conftest import TINY, run_notebook
@@ -50,8 +50,7 @@ def test_cli_analyze_and_render(saved, capsys):
         assert (saved / "analysis" / name).stat().st_size > 5000, name
     s = json.loads((saved / "analysis" / "summary.json").read_text())
     assert set(s["engines"]) == {"native", "mjx"} and set(s["agree_with_mjx"]) == {"native"}
-    assert s["gait"]["feet"] in ("walk", "amble", "trot", "pace", "bound", "pronk", "gallop",
-                                 "irregular", "stand", "none")
+    assert s["gait"]["feet"] in gait.GAITS
     assert len(s["period_experiment"]["mean"]) == 9 and s["distance"] == pytest.approx(
         s["speed"] * TINY.trial_seconds)
     video = saved / "w.gif"
@@ -87,3 +86,19 @@ def test_lags_read_the_rear_legs_own_output_column(symmetry, rear_hip):
     np.testing.assert_array_equal(knee, traj.outputs[:, rear_hip + 1])
     lags = plots.lag_stats(traj, symmetry, 2)   # was an IndexError for shared outputs
     assert set(lags) == {"output_lag_s", "hip_reversal_lag_s"}
+
+
+def test_founder_stats_measures_offsets_around_the_wrap():
+    """Phase offsets wrap at 1: a best genome whose offset wanders by 0.01 around 0 has a
+    spread of about 0.01, not the 0.5 an ordinary std of 0.99s and 0.01s gives."""
+    from mjx_quad.analysis import circular_std, founder_stats
+    rng = np.random.default_rng(0)
+    n = 50
+    h = np.zeros((n, 10))
+    h[:, -3] = 0.5 + rng.normal(0, 0.02, n)                 # period (s)
+    h[:, -2] = np.mod(rng.normal(0, 0.01, n), 1.0)           # lr offset, around 0
+    h[:, -1] = 0.3 + rng.normal(0, 0.01, n)                  # fr offset, away from the wrap
+    s = founder_stats(h)["oscillator_std_after"]
+    assert 0.005 < s[1] < 0.02 and s[2] == pytest.approx(h[10:, -1].std(), rel=0.01)
+    assert s[0] == pytest.approx(h[10:, -3].std())
+    assert circular_std([0.2, 1.2, -0.8]) == pytest.approx(0.0, abs=1e-6)

@@ -115,6 +115,20 @@ def test_stand_none_and_irregular():
     assert g.name == "irregular" and g.stepping == (False, False, True, True)
 
 
+def test_too_few_strides_is_few_steps_and_a_low_torso_is_lying():
+    """A short record of a real gait is "few_steps", not "stand" or "none"; four planted feet
+    under a torso on the floor are "lying"; an empty record is a clear error."""
+    for name, duty in (("walk", 0.75), ("trot", 0.4)):
+        g = classify(synthetic_contacts(PATTERNS[name], duty, seconds=1.5), DT)
+        assert g.name == "few_steps" and "fewer than 3 strides" in g.describe()
+    t = int(4 / DT)
+    planted = np.ones((t, 4), bool)
+    assert classify(planted, DT, torso_height=np.full(t, 0.04)).name == "lying"
+    assert classify(planted, DT, torso_height=np.full(t, 0.2)).name == "stand"
+    with pytest.raises(ValueError, match="too short"):
+        classify(np.zeros((0, 4), bool), DT)
+
+
 def test_debounce_fills_gaps_and_drops_blips():
     x = np.array([1, 1, 0, 1, 1, 1, 0, 0, 0, 0, 1, 0, 0, 0], bool)[:, None].repeat(4, 1)
     y = gait.debounce(x, 2)[:, 0].astype(int).tolist()
