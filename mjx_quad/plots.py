@@ -115,29 +115,28 @@ def period_experiment(factors, distances, path=None):
 
 
 def gene_drift(best_genome_history, path=None):
-    """The best genome of each generation, gene by gene (weights grey, the three oscillator genes
-    in colour): few founders, then small changes (the paper's founder effect)."""
+    """The best genome of each generation, gene by gene (weights as colours; the period and the
+    two phase offsets below): few founders, then small changes (the paper's founder effect)."""
     h = np.asarray(best_genome_history)
     gens = np.arange(len(h))
-    fig, (ax0, ax1) = plt.subplots(2, 1, figsize=(8, 5.5), sharex=True,
-                                   gridspec_kw={"height_ratios": [2, 1]})
+    fig, (ax0, ax1, ax2) = plt.subplots(3, 1, figsize=(8, 6.5), sharex=True,
+                                        gridspec_kw={"height_ratios": [2, 1, 1]})
     im = ax0.imshow(h[:, :-3].T, aspect="auto", cmap="coolwarm", interpolation="nearest",
                     vmin=-np.abs(h[:, :-3]).max(), vmax=np.abs(h[:, :-3]).max(),
                     extent=(-0.5, len(h) - 0.5, h.shape[1] - 3.5, -0.5))
-    fig.colorbar(im, ax=ax0, label="weight")
+    # an inset colour bar takes no width from the panel, so the three panels line up
+    fig.colorbar(im, cax=ax0.inset_axes([1.02, 0.0, 0.025, 1.0]), label="weight")
     ax0.set_ylabel("weight gene")
     ax0.set_title("gene drift of the best genome of each generation")
-    ax1.plot(gens, h[:, -3], "o-", ms=3, color="tab:red", label=OSC_GENES[0])
-    ax1.set_ylabel("period (s)", color="tab:red")
-    ax2 = ax1.twinx()
+    ax1.plot(gens, h[:, -3], "o-", ms=3, color="tab:red")
+    ax1.set_ylabel("period (s)")
     for k, color in ((1, "tab:green"), (2, "tab:purple")):
         # offsets wrap at 1: unwrapped, a drift across 0 is a line, not a jump of 1
         ax2.plot(gens, np.unwrap(h[:, -3 + k], period=1.0), "o-", ms=3, color=color,
                  label=OSC_GENES[k])
-    ax2.set_ylabel("offset (periods, unwrapped)")
-    ax1.set_xlabel("generation")
-    lines = ax1.get_legend_handles_labels(), ax2.get_legend_handles_labels()
-    ax1.legend(lines[0][0] + lines[1][0], lines[0][1] + lines[1][1], fontsize=8, ncol=3)
+    ax2.set_ylabel("offset (periods,\nunwrapped)")
+    ax2.set_xlabel("generation")
+    ax2.legend(fontsize=8, ncol=2)
     return _save(fig, path)
 
 
