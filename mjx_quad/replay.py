@@ -318,4 +318,5 @@ def _mjx_final(cfg, genomes: np.ndarray, pert: rollout.Perturbation, phys) -> di
         idx = np.minimum(np.arange(a, a + MJX_BATCH), k - 1)   # pad by repeating the last
         p = jax.tree.map(lambda x: np.asarray(x)[idx], pert)
         outs.append(jax.device_get(run(phys, jnp.asarray(genomes[idx]), p)))
-    return {f: np.concatenate([o[f] for o in outs])[:k] for f in ("final_qpos", "final_qvel", "peak_speed_sq")}
+    return {f: np.concatenate([o[f] for o in outs])[:k]
+            for f in ("final_qpos", "final_qvel", "peak_speed_sq")}
