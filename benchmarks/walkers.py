@@ -86,7 +86,9 @@ def main() -> None:
         runs = range(p_i * a.seeds, (p_i + 1) * a.seeds)
         print(f"\n### {point or 'preset'}\n")
         extra = [h for on, h in ((a.gait, GAIT_COLUMNS), (a.engines, ENGINE_COLUMNS)) if on]
-        heads = ["seed", "best fitness", "its re-trials mean +- std (m)", "champion: distance (m)",
+        # the best genome's re-trials are the run's own, under the run's config even when judged
+        its = "its re-trials mean +- std (m)" + (", as run" if judge else "")
+        heads = ["seed", "best fitness", its, "champion: distance (m)",
                  "champion re-trials mean +- std (m)", "min (m)", "chosen", "pass"]
         heads += [h for cols in extra for h in cols]
         print("| " + " | ".join(heads) + " |\n|" + "---|" * len(heads))
