@@ -67,13 +67,14 @@ def start_states(batch: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
 def raw_step(cfg, batch, steps, repeats):
     """`mjx.step` alone with a fixed control, vmapped over robots like `rollout.simulate`,
     from `start_states` under the config's physics."""
-    mx = body.apply_physics(rollout.make_mjx_model(cfg), body.physics_from_config(cfg))
+    mx0 = rollout.make_mjx_model(cfg)   # MJX-Warp's Data room is keyed to this model
+    mx = body.apply_physics(mx0, body.physics_from_config(cfg))
     q, v = start_states(batch)
     u = jnp.full((8,), 0.5)
 
     @xla.jit
     def run(q, v):
-        d0 = rollout.initial_data(cfg, mx, batch)
+        d0 = rollout.initial_data(cfg, mx0, batch)
 
         def one(q, v):
             d = d0.replace(qpos=q, qvel=v, ctrl=u)
@@ -146,7 +147,7 @@ def settings(cfg, batch: int) -> str:
     """The step's resolved solver settings for a program of `batch` robots."""
     mx = rollout.make_mjx_model(cfg)
     fused = rollout.resolved(cfg, mx, batch).fused_newton
-    ls = cfg.line_search or ("exact" if jax.default_backend() == "gpu" else "zoom")
+    ls = solver_loop.line_search_for(mx, cfg.line_search)
     return f"ls {ls}, fused {fused}, sums {solver_loop.static_sums_for(mx, cfg.static_sums)}"
 
 

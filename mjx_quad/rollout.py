@@ -227,9 +227,8 @@ def _trial(cfg, mx, phys, d0, genome, pert_qpos, pert_qvel, friction_scale):
         height_sum = height_sum + jnp.where(i >= half, d.qpos[2], 0.0)
         return (d, height_sum, jnp.maximum(peak, torso_speed_sq(d.qvel))), None
 
-    zero = jnp.float32(0)
-    (d, height_sum, peak), _ = jax.lax.scan(step, (d, zero, zero), jnp.arange(steps),
-                                               unroll=cfg.unroll)
+    start = (d, jnp.float32(0), torso_speed_sq(d.qvel))   # the peak counts the start state too
+    (d, height_sum, peak), _ = jax.lax.scan(step, start, jnp.arange(steps), unroll=cfg.unroll)
     q = d.qpos
     unstable = is_unstable(q, d.qvel, peak)
     distance = jnp.where(unstable, 0.0, q[0] - x0)

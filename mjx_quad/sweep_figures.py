@@ -59,7 +59,8 @@ def curves_figure(sr: SweepResult, path) -> Path:
         ax.fill_between(gens, m - ci, m + ci, alpha=0.2)
     ax.set_xlabel("generation")
     ax.set_ylabel("best-so-far fitness")
-    ax.set_title(f"{sr.name}: fitness over generations (95% CI bands)")
+    ax.set_title(f"{sr.name}: fitness over generations (95% CI bands)" if len(sr.seeds) > 1
+                 else f"{sr.name}: fitness over generations (one seed: no CI)")
     ax.legend(fontsize=7)
     fig.tight_layout()
     fig.savefig(path, dpi=120)
