@@ -42,13 +42,18 @@ def measure(fn, *args, repeats: int = 3):
     mib = (float("nan") if mem is None else
            (mem.argument_size_in_bytes + mem.output_size_in_bytes + mem.temp_size_in_bytes
             - mem.alias_size_in_bytes) / 2**20)
-    jax.block_until_ready(exe(*args))
+    return compile_s, mib, median_seconds(lambda: jax.block_until_ready(exe(*args)), repeats)
+
+
+def median_seconds(call, repeats: int) -> float:
+    """Median seconds of `repeats` calls of `call()`, after one untimed warm-up call."""
+    call()
     times = []
     for _ in range(repeats):
         t0 = time.perf_counter()
-        jax.block_until_ready(exe(*args))
+        call()
         times.append(time.perf_counter() - t0)
-    return compile_s, mib, float(np.median(times))
+    return float(np.median(times))
 
 
 def start_states(batch: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
@@ -133,14 +138,9 @@ def native(cfg, batch, steps, threads, repeats):
     sensordata = np.empty((batch, steps, m.nsensordata))
     call = lambda: mjr.rollout(m, datas, init, ctrl, nstep=steps, state=state,
                                sensordata=sensordata, persistent_pool=True)
-    call()
-    times = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        call()
-        times.append(time.perf_counter() - t0)
+    t = median_seconds(call, repeats)
     mjr.shutdown_persistent_pool()
-    return float(np.median(times))
+    return t
 
 
 def settings(cfg, batch: int) -> str:

@@ -182,7 +182,8 @@ def classify(contacts: np.ndarray, dt: float, skip: float = 0.25, tol: float = 0
             return gait("few_steps")
         if duty.mean() < 0.5:
             return gait("none")
-        low = torso_height is not None and np.median(np.asarray(torso_height)[first:]) < LYING_HEIGHT
+        low = (torso_height is not None
+               and np.median(np.asarray(torso_height)[first:]) < LYING_HEIGHT)
         return gait("lying" if low else "stand")
     intervals = [np.diff(t) * dt for t in td if len(t) >= MIN_TOUCHDOWNS]
     leg_period = np.array([np.median(iv) for iv in intervals])

@@ -282,7 +282,8 @@ def _mjx_trial(cfg, mx, phys, legs, record, d0, genome, pert_qpos, pert_qvel, fr
         return carry, {"qpos": d.qpos, "qvel": d.qvel, "osc": osc, "inputs": x, "outputs": out,
                        "contacts": foot, "shin_contacts": shin}
 
-    (d, peak), rec = jax.lax.scan(step, (d, rollout.torso_speed_sq(d.qvel)), jnp.arange(cfg.steps))
+    start = (d, rollout.torso_speed_sq(d.qvel))
+    (d, peak), rec = jax.lax.scan(step, start, jnp.arange(cfg.steps))
     return {**(rec or {}), "final_qpos": d.qpos, "final_qvel": d.qvel, "peak_speed_sq": peak}
 
 
