@@ -6,7 +6,9 @@ directory and renames it into place, so a process killed during a save leaves th
 intact; the unfinished temporary directory is removed when the directory is next opened. The last
 `keep` steps are kept. `meta` (JSON) holds the config, the layout of the state and a SHA-256 of
 every array, so that a truncated or corrupt step is recognised and skipped on restore instead of
-continuing a run from wrong numbers.
+continuing a run from wrong numbers. After the save, `<step>/files.json` records the size and
+SHA-256 of each of the step's files, so that a damaged file is found before orbax reads it (a
+truncated one made tensorstore's reader threads print tracebacks as the restore failed).
 
 The module knows nothing about the GA: `evolution.evolve` stores a `GAState`, a sweep may store a
 state with a leading run axis and a config list. Config comparison (`config_diff`) is by JSON
@@ -37,6 +39,7 @@ FORMAT = 1
 SUBDIR = "checkpoints"
 QUARANTINE = "checkpoints-unreadable"
 ITEMS = ("state", "history", "meta")
+MANIFEST = "files.json"
 
 
 class CheckpointError(ValueError):
@@ -134,7 +137,9 @@ class Checkpoints:
             items["history"] = ocp.args.StandardSave(history)
         self._manager.save(int(step), args=ocp.args.Composite(**items), force=True)
         self._manager.wait_until_finished()
-        return self.root / str(int(step))
+        path = self.root / str(int(step))
+        _write_manifest(path)
+        return path
 
     def restore(self, template: Any, config: Any = None, ignore: Iterable[str] = ()) -> Restored:
         """The newest step that reads back intact, restored into `template`'s structure (a pytree
@@ -167,6 +172,9 @@ class Checkpoints:
             if problem:
                 raise CheckpointError(f"checkpoint {path} holds a state of another layout: "
                                       f"{problem}")
+            if damaged := _manifest_problem(path):
+                skipped.append(self._quarantine(step, damaged))
+                continue
             try:
                 state, history = self._read_arrays(step, template, meta)
             except Exception as e:  # orbax/tensorstore raise many kinds on a damaged file
@@ -233,6 +241,44 @@ def _steps_on_disk(root: Path) -> list[int]:
         return []
     return sorted(int(p.name) for p in root.iterdir()
                   if p.is_dir() and p.name.isdigit() and (p / "meta").is_dir())
+
+
+def _files(path: Path) -> dict[str, tuple[int, str]]:
+    """Size and SHA-256 of each file of a step directory (the manifest and its temporary aside)."""
+    out = {}
+    for f in sorted(path.rglob("*")):
+        if f.is_file() and not f.name.startswith(MANIFEST):
+            out[f.relative_to(path).as_posix()] = (f.stat().st_size,
+                                                   hashlib.sha256(f.read_bytes()).hexdigest())
+    return out
+
+
+def _write_manifest(path: Path) -> None:
+    tmp = path / (MANIFEST + ".tmp")
+    tmp.write_text(json.dumps(_files(path)))
+    os.replace(tmp, path / MANIFEST)      # a kill before this leaves no manifest: not checked
+
+
+def _manifest_problem(path: Path) -> str | None:
+    """What differs from the step's manifest (None when it matches, or there is none: a step
+    saved before manifests, or killed before its manifest was written)."""
+    try:
+        saved = json.loads((path / MANIFEST).read_text())
+    except FileNotFoundError:
+        return None
+    except (OSError, ValueError) as e:
+        return f"its file manifest is unreadable ({_short(e)})"
+    if not isinstance(saved, dict):
+        return "its file manifest is not an object"
+    now = _files(path)
+    for name, (size, sha) in sorted(saved.items()):
+        if name not in now:
+            return f"file {name} is missing"
+        if now[name][0] != size:
+            return f"file {name} has {now[name][0]} bytes, {size} when saved"
+        if now[name][1] != sha:
+            return f"file {name} differs from when it was saved"
+    return None
 
 
 def _read_meta(path: Path) -> dict:

@@ -37,7 +37,8 @@ def _parser() -> argparse.ArgumentParser:
     e.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
                    help="any other Config field, e.g. --set friction=0.5 (repeatable)")
     e.add_argument("--checkpoint-every", type=int, metavar="N",
-                   help="generations between checkpoints in the result directory (default 10)")
+                   help="generations between checkpoints in the result directory (default 10, "
+                        "rounded up to whole chunks; 0: only after the last chunk and on a stop)")
     e.add_argument("--resume", metavar="DIR",
                    help="continue the run checkpointed in DIR (its config unless options differ)")
     e.add_argument("-o", "--out", default=None, help="result directory (default runs/<preset>-<seed>-<time>; "

@@ -249,6 +249,9 @@ def evolve(cfg: Config, *, progress: Callable[[str], None] | None = print, mj_mo
                 save_s += time.perf_counter() - t_save
             if stopping and not done:
                 raise ckpt.Interrupted(gen, store.run_dir, stop.signal_name)
+        if stop.requested:   # it came during the last chunk: every generation is saved
+            info(f"{stop.signal_name} came in the last chunk: finishing the run (its re-trials "
+                 "and result; Ctrl-C again stops at once)")
     history = _history(chunks)
     t_retrial = time.perf_counter()
     for thread in filter(None, warm):
@@ -371,9 +374,13 @@ def instability_warnings(cfg: Config, history: dict, best_generation: int) -> li
 def fragility_line(best_fitness: float, best_generation: int, f: dict) -> str:
     if best_generation < 0:
         return "no stable genome was scored in this run"
-    return (f"best fitness {best_fitness:.4f} (generation {best_generation}); "
+    line = (f"best fitness {best_fitness:.4f} (generation {best_generation}); "
             f"{len(f['distances'])} perturbed re-trials: distance {f['mean']:.3f} +- "
             f"{f['std']:.3f} m (min {f['min']:.3f}, max {f['max']:.3f})")
+    if f.get("unstable"):   # a blown-up re-trial scores 0 m: say so, or it reads as standing
+        line += (f"; warning: {f['unstable']} of {len(f['distances'])} re-trials became "
+                 "unstable and count as 0 m")
+    return line
 
 
 def build_result(cfg: Config, s: GAState, history: dict, fragility: dict, timing: dict) -> Result:

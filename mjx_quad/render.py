@@ -11,6 +11,7 @@ level and the robot leans into the slope: the video is in the floor's frame.
 
 from __future__ import annotations
 
+import contextlib
 import math
 import numbers
 import os
@@ -75,13 +76,36 @@ def write(images: np.ndarray, path: str | os.PathLike, fps: float) -> Path:
         if suffix == ".gif":
             iio.imwrite(tmp, images, extension=".gif", duration=1000.0 / fps, loop=0)
         else:
-            iio.imwrite(tmp, images, extension=".mp4", fps=fps, codec="libx264",
-                        macro_block_size=8)
+            with _ffmpeg_without_preexec():
+                iio.imwrite(tmp, images, extension=".mp4", fps=fps, codec="libx264",
+                            macro_block_size=8)
         os.replace(tmp, path)
     except (OSError, ValueError, RuntimeError) as e:
         tmp.unlink(missing_ok=True)
         raise RenderError(f"cannot write {path}: {e}") from None
+    except BaseException:       # a Ctrl-C: no half-written video left behind
+        tmp.unlink(missing_ok=True)
+        raise
     return path
+
+
+_NO_PREEXEC = "IMAGEIO_FFMPEG_NO_PREVENT_SIGINT"
+
+
+@contextlib.contextmanager
+def _ffmpeg_without_preexec():
+    """imageio-ffmpeg starts ffmpeg with `preexec_fn=os.setpgrp` (to keep Ctrl-C from it), which
+    makes Python fork and run code in the child of a multithreaded JAX process: JAX warns of a
+    deadlock, rightly. Without it ffmpeg starts by a plain spawn, and a Ctrl-C reaches it too."""
+    old = os.environ.get(_NO_PREEXEC)
+    os.environ[_NO_PREEXEC] = "1"
+    try:
+        yield
+    finally:
+        if old is None:
+            os.environ.pop(_NO_PREEXEC, None)
+        else:
+            os.environ[_NO_PREEXEC] = old
 
 
 def _video_suffix(path: Path) -> str:

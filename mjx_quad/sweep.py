@@ -254,6 +254,9 @@ def evolve_runs(configs: Sequence[Config], progress: Callable[[str], None] | Non
                                            evolution.default_model_digest(base)))
                     if stopping:
                         raise ckpt.Interrupted(gen, root, stop.signal_name)
+            if stop.requested:   # it came during this group's last chunk
+                say(f"{where}: {stop.signal_name} came in its last chunk: finishing its runs "
+                    "(re-trials and results; Ctrl-C again stops at once)")
             history = _group_history(metrics_list)
             host = jax.device_get(states)
             if warm is not None:

@@ -1,4 +1,5 @@
 import json
+import warnings
 
 import numpy as np
 import pytest
@@ -34,7 +35,10 @@ def test_video_files(tmp_path):
     import imageio.v3 as iio
     traj = replay(TINY, np.zeros(TINY.genome_size))
     f = render.frames(traj.qpos, every=20, width=160, height=120)
-    mp4 = render.write(f, tmp_path / "w.mp4", fps=10)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        mp4 = render.write(f, tmp_path / "w.mp4", fps=10)
+    assert not [w for w in caught if "fork" in str(w.message)]   # ffmpeg spawned, not forked
     gif = render.write(f, tmp_path / "w.gif", fps=10)
     assert iio.imread(gif, index=None).shape[0] == len(f) == 5
     assert iio.imread(mp4, index=None).shape[0] == len(f)

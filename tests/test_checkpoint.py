@@ -69,8 +69,6 @@ def _largest_file(path: Path) -> Path:
 
 # ---- the store on its own ------------------------------------------------------------------
 
-# orbax may leave an asyncio callback behind after a restore that failed on a damaged file
-@pytest.mark.filterwarnings("ignore::pytest.PytestUnraisableExceptionWarning")
 def test_store_keeps_last_steps_and_skips_damaged_ones(tmp_path):
     state = jax.device_get(init_state(TINY))
     cfg = TINY.to_dict()
@@ -97,6 +95,9 @@ def test_store_keeps_last_steps_and_skips_damaged_ones(tmp_path):
         r = store.restore(template, config=cfg)
         assert r.step == 3 and int(r.state.generation) == 3
         assert len(r.skipped) == 2 and "checkpoints/5" in r.skipped[0] and "checkpoints/4" in r.skipped[1]
+        # found by the step's file manifest, before orbax opens the truncated file
+        assert f"file state/{f.relative_to(tmp_path / 'checkpoints' / '5' / 'state')}" in r.skipped[0]
+        assert "bytes" in r.skipped[0]
         assert store.steps() == [3]                     # the damaged ones were moved aside
         assert len(list((tmp_path / ckpt.QUARANTINE).iterdir())) == 2
         store.save(4, state, {"best": np.zeros(4, np.float32)}, cfg)   # step 4 can be written again
@@ -112,6 +113,7 @@ def test_store_flips_a_byte_is_caught_by_checksum(tmp_path):
     with ckpt.Checkpoints(tmp_path) as store:
         store.save(1, tree, {}, {"a": 1})
         store.save(2, {**tree, "w": tree["w"] + 1}, {}, {"a": 1})
+    (tmp_path / "checkpoints" / "2" / ckpt.MANIFEST).unlink()   # as saved before manifests
     meta = tmp_path / "checkpoints" / "2" / "meta" / "metadata"
     text = meta.read_text()
     meta.write_text(text.replace('"state_sha256": "', '"state_sha256": "0'))   # arrays disagree
@@ -119,6 +121,16 @@ def test_store_flips_a_byte_is_caught_by_checksum(tmp_path):
         r = store.restore(tree, config={"a": 1})
     assert r.step == 1 and "checksum" in r.skipped[0]
     np.testing.assert_array_equal(r.state["w"], tree["w"])
+    # with its manifest, a flipped byte in any of a step's files is named before a restore
+    with ckpt.Checkpoints(tmp_path) as store:
+        store.save(2, tree, {}, {"a": 1})
+    f = _largest_file(tmp_path / "checkpoints" / "2" / "state")
+    data = bytearray(f.read_bytes())
+    data[len(data) // 2] ^= 1
+    f.write_bytes(bytes(data))
+    with ckpt.Checkpoints(tmp_path) as store:
+        r = store.restore(tree, config={"a": 1})
+    assert r.step == 1 and "differs from when it was saved" in r.skipped[0]
 
 
 def test_config_diff_names_nested_fields():
@@ -216,6 +228,22 @@ def test_sigint_with_the_next_chunk_in_flight(ck_run, tmp_path, monkeypatch):
     assert in_flight == [3]   # chunks 1 and 2 done, chunk 3 dispatched: it ran during the save
     assert stopped.value.step == 4 and ckpt.list_steps(run)[-1] == 4
     assert_same_run(ck_run[0], evolve(CK, progress=None, resume=run))
+
+
+def test_a_stop_in_the_last_chunk_finishes_the_run_and_says_so(ck_run, tmp_path):
+    """Every generation is saved when a SIGINT lands in the last chunk: the run finishes (its
+    re-trials and result) and says so, rather than claiming to stop."""
+    lines = []
+
+    def progress(line):
+        lines.append(line)
+        if line.startswith("gen") and line.split()[1] == f"{CK.generations}/{CK.generations}":
+            signal.raise_signal(signal.SIGINT)
+
+    result = evolve(CK, progress=progress, checkpoint_dir=tmp_path / "run")
+    assert [line for line in lines if "came in the last chunk" in line]
+    assert ckpt.list_steps(tmp_path / "run")[-1] == CK.generations
+    assert_same_run(ck_run[0], result)
 
 
 def test_a_stop_that_lands_mid_chunk_bookkeeping_still_saves_first(tmp_path, monkeypatch):

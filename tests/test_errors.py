@@ -283,6 +283,16 @@ def test_identical_trials_are_flagged_and_grid_seeds_refused():
         grid_points({"seed": [1, 2]})
 
 
+def test_unstable_retrials_are_named_in_the_result_line():
+    """A blown-up re-trial counts as 0 m; the closing line says so instead of a silent 0.000."""
+    blown = evolution.summarize_distances(np.array([0.0, 0.0, 1.0]),
+                                          np.array([True, True, False]), 0.01)
+    line = evolution.fragility_line(1.0, 4, blown)
+    assert "2 of 3 re-trials became unstable" in line
+    calm = evolution.summarize_distances(np.array([0.5, 1.0]), np.array([False, False]), 0.01)
+    assert "unstable" not in evolution.fragility_line(1.0, 4, calm)
+
+
 def test_a_torn_sweep_json_is_a_result_error(tmp_path):
     from mjx_quad.sweep_result import SweepResult
     (tmp_path / "sweep.json").write_text('{"name": "t", "base": {')
