@@ -295,7 +295,7 @@ def test_damaged_newest_checkpoint_is_reported_and_the_previous_used(ck_run, tmp
 
 def _copy_with_extra(run: Path, dest: Path, key: str, saved, value) -> Path:
     """A copy of a run directory whose checkpoints' `extra[key]` (checked to be `saved`) is
-    rewritten to `value`."""
+    rewritten to `value`, as if saved so (their file manifests rewritten too)."""
     shutil.copytree(run, dest)
     for step in ckpt.list_steps(dest):
         meta_file = dest / ckpt.SUBDIR / str(step) / "meta" / "metadata"
@@ -303,6 +303,7 @@ def _copy_with_extra(run: Path, dest: Path, key: str, saved, value) -> Path:
         assert meta["extra"][key] == saved
         meta["extra"][key] = value
         meta_file.write_text(json.dumps(meta))
+        ckpt._write_manifest(meta_file.parents[1])
     return dest
 
 
