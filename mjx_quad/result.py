@@ -72,6 +72,9 @@ class Result:
     def load(cls, path: str | os.PathLike) -> "Result":
         """Read a result directory, checking every array against the layout of its config."""
         path = Path(path)
+        if (path / "sweep.json").is_file():
+            raise ResultError(f"{path} is a sweep directory, not one run's result: its runs are "
+                              f"{path / 'runs'}/NNNN (SweepResult.load reads the whole sweep)")
         for name in ("config.json", "result.json", "arrays.npz"):
             if not (path / name).is_file():
                 raise ResultError(f"{path} is not a complete result directory: {name} is missing")

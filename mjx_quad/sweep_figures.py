@@ -12,7 +12,19 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from mjx_quad.sweep_result import SweepResult, mean_ci95  # noqa: E402
+from mjx_quad.sweep_result import SweepResult, mean_ci95, run_value  # noqa: E402
+
+AXIS_LABELS = {"friction": "floor friction coefficient",
+               "pitch": "floor pitch (rise over run; > 0 uphill)",
+               "joint_strength": "joint strength (N m)",
+               "max_joint_speed": "joint speed at output 1 (rad/s)",
+               "trial_seconds": "trial length (s)"}
+
+
+def fitness_label(task: str, what: str) -> str:
+    """`what` fitness with its unit: the squared forward distance, or the standing fraction."""
+    unit = "m², forward distance squared" if task == "walk" else "0 folded, 1 standing"
+    return f"{what} fitness ({unit})"
 
 
 def _numeric_axis(sr: SweepResult) -> str | None:
@@ -26,15 +38,17 @@ def final_fitness_figure(sr: SweepResult, path) -> Path:
     axis = _numeric_axis(sr)
     x = [s[axis] for s in stats] if axis else list(range(len(stats)))
     fig, axes = plt.subplots(1, 2, figsize=(10, 4))
-    for ax, key, label in ((axes[0], "fitness", "final best fitness"),
-                           (axes[1], "retrial_distance", "best walker, re-trial distance (m)")):
+    retrial = ("best walker, re-trial distance (m)" if sr.base.task == "walk"
+               else "best stander, forward drift over re-trials (m)")
+    for ax, key, label in ((axes[0], "fitness", fitness_label(sr.base.task, "final best")),
+                           (axes[1], "retrial_distance", retrial)):
         ax.errorbar(x, [s[f"{key}_mean"] for s in stats], yerr=[s[f"{key}_ci95"] for s in stats],
                     fmt="o-", capsize=4)
         for p in range(len(stats)):
-            vals = [r.best_fitness if key == "fitness" else r.fragility["mean"] for r in sr.runs_of(p)]
+            vals = [run_value(r, key) for r in sr.runs_of(p)]
             ax.scatter([x[p]] * len(vals), vals, s=8, alpha=0.35, color="gray")
         ax.set_ylabel(label)
-        ax.set_xlabel(axis or "point")
+        ax.set_xlabel(AXIS_LABELS.get(axis, axis) if axis else "point")
         if not axis:
             ax.set_xticks(x, [sr.point_label(p) for p in range(len(stats))], rotation=20, fontsize=7)
     n = len(sr.seeds)
@@ -58,7 +72,7 @@ def curves_figure(sr: SweepResult, path) -> Path:
         ax.plot(gens, m, label=sr.point_label(p))
         ax.fill_between(gens, m - ci, m + ci, alpha=0.2)
     ax.set_xlabel("generation")
-    ax.set_ylabel("best-so-far fitness")
+    ax.set_ylabel(fitness_label(sr.base.task, "best-so-far"))
     ax.set_title(f"{sr.name}: fitness over generations (95% CI bands)" if len(sr.seeds) > 1
                  else f"{sr.name}: fitness over generations (one seed: no CI)")
     ax.legend(fontsize=7)

@@ -3,6 +3,7 @@ confidence interval, as in the paper's Figure 5), saved as one directory:
 
   sweep.json          name, base config, grid, seeds, which point each run belongs to
   summary.csv         one row per run: point values, seed, final fitness, re-trial distance
+                      (0 for a run that found no stable genome: best_generation -1)
   points.csv          one row per point: mean and 95% CI over seeds, plateau generation
   runs/NNNN/          each run's Result directory (Result.load reads it)
   *.png               figures (mjx_quad.sweep_figures)
@@ -52,12 +53,22 @@ def _t975(df: int) -> float:
             + (3 * z**7 + 19 * z**5 + 17 * z**3 - 15 * z) / (384 * df**3))
 
 
-def plateau_generation(best_so_far: np.ndarray, fraction: float = 0.95) -> int:
-    """First generation whose best-so-far reaches `fraction` of the run's final best."""
+def plateau_generation(best_so_far: np.ndarray, fraction: float = 0.95) -> float:
+    """First generation whose best-so-far reaches `fraction` of the run's final best; NaN for a
+    run whose best stayed at 0 (it has no plateau to reach)."""
     final = best_so_far[-1]
     if final <= 0:
-        return len(best_so_far)
-    return int(np.argmax(best_so_far >= fraction * final))
+        return math.nan
+    return float(np.argmax(best_so_far >= fraction * final))
+
+
+def run_value(r: Result, key: str) -> float:
+    """A run's final best fitness (`key` "fitness") or its best genome's mean re-trial distance
+    ("retrial_distance"); 0 for a run that never scored a stable genome (`best_generation` -1):
+    it found no walker (its own record keeps a placeholder genome of generation 0)."""
+    if r.best_generation < 0:
+        return 0.0
+    return r.best_fitness if key == "fitness" else r.fragility["mean"]
 
 
 @dataclasses.dataclass
@@ -79,21 +90,20 @@ class SweepResult:
 
     def point_stats(self) -> list[dict[str, Any]]:
         """Per point: final best fitness and re-trial distance, mean and 95% CI over seeds, and
-        the mean generation at which runs reached 95% of their final best. A run that never
-        scored a stable genome (`best_generation` -1) counts as fitness 0 and distance 0: it
-        found no walker (its own record keeps the placeholder -1 and a generation-0 genome)."""
+        the mean generation at which runs reached 95% of their final best (over the runs whose
+        best rose above 0; NaN when none did). A run that never scored a stable genome counts
+        as fitness 0 and distance 0 (`run_value`)."""
         rows = []
         for p, values in enumerate(self.points):
             runs = self.runs_of(p)
-            found = [r.best_generation >= 0 for r in runs]
-            fit_m, fit_ci = mean_ci95([r.best_fitness if f else 0.0 for r, f in zip(runs, found)])
-            dist_m, dist_ci = mean_ci95([r.fragility["mean"] if f else 0.0
-                                         for r, f in zip(runs, found)])
-            plateau = [plateau_generation(r.history["best_so_far"]) for r in runs]
+            fit_m, fit_ci = mean_ci95([run_value(r, "fitness") for r in runs])
+            dist_m, dist_ci = mean_ci95([run_value(r, "retrial_distance") for r in runs])
+            plateau = [g for r in runs
+                       if not math.isnan(g := plateau_generation(r.history["best_so_far"]))]
             row = {**values, "runs": len(runs), "fitness_mean": fit_m, "fitness_ci95": fit_ci,
                    "retrial_distance_mean": dist_m, "retrial_distance_ci95": dist_ci,
-                   "plateau_generation_mean": float(np.mean(plateau)),
-                   "runs_without_stable_genome": len(runs) - sum(found)}
+                   "plateau_generation_mean": float(np.mean(plateau)) if plateau else math.nan,
+                   "runs_without_stable_genome": sum(r.best_generation < 0 for r in runs)}
             if self.base.task == "stand":
                 row["stand_fraction"] = float(np.mean([r.best_fitness >= STAND_SUCCESS for r in runs]))
             rows.append(row)
@@ -108,11 +118,14 @@ class SweepResult:
         for i, r in enumerate(self.results):
             r.save(path / "runs" / f"{i:04d}")
         rows = [["run", "point", "seed", *self.grid, "best_fitness", "retrial_mean",
-                 "retrial_std"]]
+                 "retrial_std", "best_generation"]]
         for i, (r, p) in enumerate(zip(self.results, self.point_of_run)):
             vals = [str(self.points[p][k]) for k in self.grid]
-            rows.append([str(i), str(p), str(r.config.seed), *vals, f"{r.best_fitness:.6g}",
-                         f"{r.fragility['mean']:.6g}", f"{r.fragility['std']:.6g}"])
+            std = r.fragility["std"] if r.best_generation >= 0 else 0.0
+            rows.append([str(i), str(p), str(r.config.seed), *vals,
+                         f"{run_value(r, 'fitness'):.6g}",
+                         f"{run_value(r, 'retrial_distance'):.6g}", f"{std:.6g}",
+                         str(r.best_generation)])
         _write_csv(path / "summary.csv", rows)
         stats = self.point_stats()
         cols = list(stats[0]) if stats else []

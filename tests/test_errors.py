@@ -298,6 +298,8 @@ def test_a_torn_sweep_json_is_a_result_error(tmp_path):
     (tmp_path / "sweep.json").write_text('{"name": "t", "base": {')
     with pytest.raises(ResultError, match="cannot read sweep"):
         SweepResult.load(tmp_path)
+    with pytest.raises(ResultError, match="is a sweep directory, not one run's result"):
+        Result.load(tmp_path)                   # e.g. `mjx-quad show SWEEP_DIR`
 
 
 def test_confidence_intervals_use_student_t_past_30_samples():

@@ -92,7 +92,11 @@ def test_sweep_result_round_trip_and_stats(four_runs, tmp_path):
     assert [s["runs_without_stable_genome"] for s in stats] == [0, 0]
     # a run that never scored a stable genome found no walker: fitness 0, not its placeholder -1
     lost = dataclasses.replace(four_runs[1], best_fitness=-1.0, best_generation=-1)
-    lost_stats = dataclasses.replace(sr, results=[four_runs[0], lost, *four_runs[2:]]).point_stats()
+    lost_sr = dataclasses.replace(sr, results=[four_runs[0], lost, *four_runs[2:]])
+    lost_stats = lost_sr.point_stats()
+    lost_sr.save(tmp_path / "lost")      # its summary row agrees with the point's statistics
+    row = (tmp_path / "lost" / "summary.csv").read_text().splitlines()[2].split(",")
+    assert row[4:] == ["0", "0", "0", "-1"]
     assert lost_stats[0]["runs_without_stable_genome"] == 1
     m, _ = mean_ci95([four_runs[0].best_fitness, 0.0])
     assert lost_stats[0]["fitness_mean"] == pytest.approx(m)
@@ -102,7 +106,8 @@ def test_sweep_result_round_trip_and_stats(four_runs, tmp_path):
     back = SweepResult.load(tmp_path / "sw")
     np.testing.assert_array_equal(back.results[3].history["best"], four_runs[3].history["best"])
     lines = (tmp_path / "sw" / "summary.csv").read_text().splitlines()
-    assert lines[0] == "run,point,seed,friction,best_fitness,retrial_mean,retrial_std"
+    assert lines[0] == ("run,point,seed,friction,best_fitness,retrial_mean,retrial_std,"
+                        "best_generation")
     assert len(lines) == 5
 
 
@@ -112,6 +117,7 @@ def test_statistics_helpers():
     m, ci = mean_ci95([5.0])
     assert m == 5.0 and np.isnan(ci)          # one seed: no interval, not a zero-width one
     assert plateau_generation(np.array([0.0, 0.5, 0.96, 1.0])) == 2
+    assert np.isnan(plateau_generation(np.zeros(4)))   # never above 0: no plateau, not gen 4
 
 
 def test_shape_fields_become_separate_programs(four_runs):
