@@ -63,12 +63,14 @@ def plateau_generation(best_so_far: np.ndarray, fraction: float = 0.95) -> float
 
 
 def run_value(r: Result, key: str) -> float:
-    """A run's final best fitness (`key` "fitness") or its best genome's mean re-trial distance
-    ("retrial_distance"); 0 for a run that never scored a stable genome (`best_generation` -1):
-    it found no walker (its own record keeps a placeholder genome of generation 0)."""
+    """A run's final best fitness (`key` "fitness"), or its best genome's re-trial distance mean
+    ("retrial_distance") or standard deviation ("retrial_std"); 0 for a run that never scored a
+    stable genome (`best_generation` -1): it found no walker (its own record keeps a placeholder
+    genome of generation 0)."""
     if r.best_generation < 0:
         return 0.0
-    return r.best_fitness if key == "fitness" else r.fragility["mean"]
+    return {"fitness": r.best_fitness, "retrial_distance": r.fragility["mean"],
+            "retrial_std": r.fragility["std"]}[key]
 
 
 @dataclasses.dataclass
@@ -121,10 +123,9 @@ class SweepResult:
                  "retrial_std", "best_generation"]]
         for i, (r, p) in enumerate(zip(self.results, self.point_of_run)):
             vals = [str(self.points[p][k]) for k in self.grid]
-            std = r.fragility["std"] if r.best_generation >= 0 else 0.0
             rows.append([str(i), str(p), str(r.config.seed), *vals,
-                         f"{run_value(r, 'fitness'):.6g}",
-                         f"{run_value(r, 'retrial_distance'):.6g}", f"{std:.6g}",
+                         *(f"{run_value(r, k):.6g}"
+                           for k in ("fitness", "retrial_distance", "retrial_std")),
                          str(r.best_generation)])
         _write_csv(path / "summary.csv", rows)
         stats = self.point_stats()
