@@ -7,6 +7,9 @@ re-reading XML, so one compiled program can `vmap` over them:
   pitch     -> gravity tilted about y by atan(pitch): an infinite plane tilted by the slope is the
                same physics as a flat plane under tilted gravity, and x stays the along-slope axis
   strength  -> `actuator_forcerange` of the velocity servos (+-strength N m)
+  carpet    -> each step, `pair_friction` of the pairs whose robot geom is at x >= carpet_at
+               (`Config.carpet_at`) set to the carpet's friction: a change of terrain along the
+               way, as the paper's "future work" asks ("floor and carpet")
 """
 
 from __future__ import annotations
@@ -102,11 +105,13 @@ class Physics:
     friction: jax.Array   # () floor friction coefficient
     pitch: jax.Array      # () floor slope along x (rise/run), >0 up hill
     strength: jax.Array   # () joint strength (N m)
+    carpet_friction: jax.Array   # () friction of the carpet, where `Config.carpet_at` lays one
 
 
 def physics_from_config(cfg) -> Physics:
     return Physics(friction=jnp.float32(cfg.friction), pitch=jnp.float32(cfg.pitch),
-                   strength=jnp.float32(cfg.joint_strength))
+                   strength=jnp.float32(cfg.joint_strength),
+                   carpet_friction=jnp.float32(cfg.carpet_friction))
 
 
 def gravity(pitch: jax.Array) -> jax.Array:
@@ -122,6 +127,31 @@ def apply_physics(mx, phys: Physics, friction_scale: jax.Array | float = 1.0):
     fr = jnp.broadcast_to(jnp.stack([-phys.strength, phys.strength]), mx.actuator_forcerange.shape)
     return mx.replace(pair_friction=pf, actuator_forcerange=fr.astype(mx.actuator_forcerange.dtype),
                       opt=mx.opt.replace(gravity=gravity(phys.pitch).astype(mx.opt.gravity.dtype)))
+
+
+def pair_robot_geoms(m) -> np.ndarray:
+    """(npair,) the robot geom of each floor contact pair (the one not on the world body), from
+    an MjModel or an MJX model (whose integer fields are static numpy arrays)."""
+    g1, g2 = np.asarray(m.pair_geom1), np.asarray(m.pair_geom2)
+    return np.where(np.asarray(m.geom_bodyid)[g1] == 0, g2, g1)
+
+
+def on_carpet(m, geom_xpos: jax.Array, carpet_at: float, carpet_mu: jax.Array):
+    """The MJX model for one step with the carpet laid: the pairs whose robot geom is at
+    x >= `carpet_at` slide with friction `carpet_mu`, the others keep the model's floor friction.
+    `geom_xpos` is the Data's, so the kinematics of the state before the last step (at the first
+    step, before any kinematics, every geom counts as at x = 0); the native replay does the same."""
+    on = geom_xpos[pair_robot_geoms(m), 0] >= carpet_at
+    mu = jnp.where(on, carpet_mu.astype(m.pair_friction.dtype), m.pair_friction[:, 0])
+    return m.replace(pair_friction=m.pair_friction.at[:, 0].set(mu).at[:, 1].set(mu))
+
+
+def on_carpet_native(m: mujoco.MjModel, d: mujoco.MjData, carpet_at: float, floor_mu: float,
+                     carpet_mu: float) -> None:
+    """`on_carpet` for the C engine: sets `m.pair_friction` in place before `mj_step(m, d)`."""
+    mu = np.where(d.geom_xpos[pair_robot_geoms(m), 0] >= carpet_at, carpet_mu, floor_mu)
+    m.pair_friction[:, 0] = mu
+    m.pair_friction[:, 1] = mu
 
 
 def apply_physics_native(m: mujoco.MjModel, phys: Physics, friction_scale: float = 1.0) -> mujoco.MjModel:

@@ -19,6 +19,7 @@ TASKS = ("walk", "stand")
 SYMMETRIES = ("two_networks", "single", "shared_outputs")
 IMPLS = ("jax", "warp")
 LINE_SEARCHES = ("zoom", "exact")
+CARPET_FRICTION = 0.6       # Config.carpet_friction's default
 PITCH_RANGE = (-0.45, 0.45)  # supported slopes (rise over run); the paper used -0.3 .. 0.2
 
 
@@ -68,6 +69,10 @@ class Config:
     friction: float = 0.2
     pitch: float = 0.0                   # floor slope along x (rise/run), >0 is up hill
     joint_strength: float = 1.0          # actuator force limit (N m)
+    carpet_at: float | None = None       # x (m) from which the floor is carpet, all the way on
+                                         # (the paper's future work: a change of terrain);
+                                         # None: one floor, as in the paper
+    carpet_friction: float = CARPET_FRICTION   # the carpet's friction coefficient
     solver_iterations: int = 4
     ls_iterations: int = 6
     unroll: int = 1                      # time steps per iteration of the trial's lax.scan
@@ -237,7 +242,8 @@ def _validate(c: Config) -> None:
         if not _is_num(v) or not 0 <= v <= 1:
             _fail(name, v, "a probability in [0, 1]")
     for name in ("mutation_scale", "init_weight_scale", "init_output_scale", "perturb_angle",
-                 "perturb_velocity", "perturb_friction", "retrial_angle", "friction"):
+                 "perturb_velocity", "perturb_friction", "retrial_angle", "friction",
+                 "carpet_friction"):
         v = getattr(c, name)
         if not _is_num(v) or v < 0:
             _fail(name, v, "a non-negative number")
@@ -251,6 +257,11 @@ def _validate(c: Config) -> None:
         _fail("trial_seconds", c.trial_seconds, f"under 2**31 time steps ({TIMESTEP} s each)")
     if not _is_num(c.pitch) or not PITCH_RANGE[0] <= c.pitch <= PITCH_RANGE[1]:
         _fail("pitch", c.pitch, f"a slope in [{PITCH_RANGE[0]}, {PITCH_RANGE[1]}]")
+    if c.carpet_at is not None and not _is_num(c.carpet_at):
+        _fail("carpet_at", c.carpet_at, "None (no carpet) or a finite x position in metres")
+    if c.carpet_at is None and c.carpet_friction != CARPET_FRICTION:
+        _fail("carpet_friction", c.carpet_friction,
+              f"left at {CARPET_FRICTION} without carpet_at (there is no carpet to apply it to)")
     for name in ("init_period", "period_bounds"):
         v = getattr(c, name)
         if (not isinstance(v, tuple) or len(v) != 2 or not all(_is_num(x) for x in v)

@@ -45,9 +45,14 @@ def _renderer(m: mujoco.MjModel, width: int, height: int) -> mujoco.Renderer:
                           f"before starting Python") from None
 
 
+CARPET_RGBA = (0.55, 0.22, 0.18, 1.0)
+CARPET_LENGTH = 50.0   # m drawn beyond `carpet_at` (the physics' carpet goes on for ever)
+
+
 def frames(qpos: np.ndarray, every: int = 8, width: int = 320, height: int = 240,
-           physics: body.Physics | None = None) -> np.ndarray:
-    """(F, height, width, 3) uint8 images of recorded (T, 15) poses, one per `every` steps."""
+           physics: body.Physics | None = None, carpet_at: float | None = None) -> np.ndarray:
+    """(F, height, width, 3) uint8 images of recorded (T, 15) poses, one per `every` steps; the
+    floor from `carpet_at` on drawn as carpet (`Config.carpet_at`), if given."""
     m = body.load_mj_model()
     if physics is not None:
         m = body.apply_physics_native(m, physics)
@@ -59,10 +64,24 @@ def frames(qpos: np.ndarray, every: int = 8, width: int = 320, height: int = 240
             d.qpos[:] = q
             mujoco.mj_forward(m, d)
             r.update_scene(d, camera=CAMERA)
+            if carpet_at is not None:
+                _draw_carpet(r.scene, carpet_at)
             out.append(r.render().copy())
     finally:
         r.close()
     return np.stack(out)
+
+
+def _draw_carpet(scene: mujoco.MjvScene, carpet_at: float) -> None:
+    """A thin visual slab on the floor from x = `carpet_at` on (no physics: the carpet is a
+    friction, `body.on_carpet`)."""
+    if scene.ngeom >= scene.maxgeom:
+        return
+    half = CARPET_LENGTH / 2
+    mujoco.mjv_initGeom(scene.geoms[scene.ngeom], mujoco.mjtGeom.mjGEOM_BOX,
+                        np.array([half, half, 0.001]), np.array([carpet_at + half, 0.0, 0.001]),
+                        np.eye(3).ravel(), np.array(CARPET_RGBA, np.float32))
+    scene.ngeom += 1
 
 
 def write(images: np.ndarray, path: str | os.PathLike, fps: float) -> Path:
@@ -133,5 +152,5 @@ def render(cfg, genome, path: str | os.PathLike, engine: str = "native", fps: fl
     every = max(1, int(round(1.0 / (fps * TIMESTEP))))
     traj = replay_lib.replay(cfg, genome, engine=engine, perturb=perturb)
     qpos = traj.qpos if seconds is None else traj.qpos[: int(round(seconds / TIMESTEP))]
-    images = frames(qpos, every, width, height, body.physics_from_config(cfg))
+    images = frames(qpos, every, width, height, body.physics_from_config(cfg), cfg.carpet_at)
     return write(images, path, 1.0 / (every * TIMESTEP))

@@ -243,6 +243,10 @@ def _native(cfg, genomes: np.ndarray, pert: rollout.Perturbation, phys: body.Phy
                                              qvel.astype(np.float32), grav, fric, strength))
         for j, (m, d) in enumerate(zip(models, datas)):
             d.ctrl[:] = u[j]
+            if cfg.carpet_at is not None:
+                fs = float(pert.friction_scale[j])
+                body.on_carpet_native(m, d, cfg.carpet_at, float(phys.friction) * fs,
+                                      float(phys.carpet_friction) * fs)
             mujoco.mj_step(m, d)
         if record:
             # geom_xpos after mj_step are the kinematics of the state before it
@@ -273,7 +277,7 @@ def _mjx_trial(cfg, mx, phys, legs, record, d0, genome, pert_qpos, pert_qvel, fr
         d, peak = carry
         u, osc, x, out = _policy_record(cfg, genome, i, d.qpos, d.qvel, grav, phys.friction,
                                         phys.strength)
-        d2 = rollout.physics_step(cfg, m, d, u)
+        d2 = rollout.physics_step(cfg, m, d, u, rollout.carpet_mu(phys, friction_scale))
         carry = (d2, jnp.maximum(peak, rollout.torso_speed_sq(d2.qvel)))
         if not record:
             return carry, None

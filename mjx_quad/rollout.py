@@ -203,16 +203,25 @@ def trial_start(cfg, mx, phys, d0, pert_qpos, pert_qvel, friction_scale=None):
     return loop_inputs(m), d0.replace(qpos=qpos0, qvel=qvel0)
 
 
-def physics_step(cfg, m, d, u):
-    """One time step of the physics under control `u`, with the config's solver settings."""
+def physics_step(cfg, m, d, u, carpet_mu=None):
+    """One time step of the physics under control `u`, with the config's solver settings, on the
+    carpet of friction `carpet_mu` from `cfg.carpet_at` on, if the config lays one."""
+    if cfg.carpet_at is not None:
+        m = body.on_carpet(m, d.geom_xpos, cfg.carpet_at, carpet_mu)
     return solver_loop.step(m, d.replace(ctrl=u), cfg.unroll_solver, cfg.line_search,
                             cfg.fused_newton, cfg.static_sums)
 
 
+def carpet_mu(phys, friction_scale=None):
+    """The carpet's friction in a trial: scaled by the trial's floor-friction scale, if any."""
+    return phys.carpet_friction if friction_scale is None else phys.carpet_friction * friction_scale
+
+
 def _trial(cfg, mx, phys, d0, genome, pert_qpos, pert_qvel, friction_scale):
     """One robot, one trial (vmapped by `simulate`), from `d0` (`initial_data`)."""
-    m, d = trial_start(cfg, mx, phys, d0, pert_qpos, pert_qvel,
-                       friction_scale if cfg.perturb_friction > 0 else None)
+    scale = friction_scale if cfg.perturb_friction > 0 else None
+    m, d = trial_start(cfg, mx, phys, d0, pert_qpos, pert_qvel, scale)
+    mu = carpet_mu(phys, scale)
     x0 = d.qpos[0]
     ctrl = policy.decode(cfg, genome)
     grav = body.gravity(phys.pitch)
@@ -223,7 +232,7 @@ def _trial(cfg, mx, phys, d0, genome, pert_qpos, pert_qvel, friction_scale):
         d, height_sum, peak = carry
         u = policy.control(cfg, ctrl, i * TIMESTEP, d.qpos, d.qvel, grav, phys.friction,
                            phys.strength)
-        d = physics_step(cfg, m, d, u)
+        d = physics_step(cfg, m, d, u, mu)
         height_sum = height_sum + jnp.where(i >= half, d.qpos[2], 0.0)
         return (d, height_sum, jnp.maximum(peak, torso_speed_sq(d.qvel))), None
 
