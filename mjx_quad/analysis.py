@@ -1,5 +1,6 @@
 """Experiments on an evolved genome and the `analyze` report of a result directory (paper:
-"Evolution of Walking": the period experiment and the founder effect; README "Determinism": a
+"Evolution of Walking": the period experiment and the founder effect; "Future Work": a walker
+meeting a change of terrain, floor then carpet; README "Determinism": a
 walker is judged by its distance over perturbed re-trials, never by one trajectory).
 
 Engines are compared over the *same* perturbed re-trials: their means agree when
@@ -25,6 +26,8 @@ from mjx_quad.config import TIMESTEP
 from mjx_quad.result import write_atomic
 
 PERIOD_FACTORS = tuple(float(f) for f in np.round(2.0 ** np.linspace(-1, 1, 9), 3))
+CARPET_FRICTIONS = (0.05, 0.1, 0.2, 0.4, 0.6, 1.0, 1.5)
+CARPET_MIN_AT = 0.1   # m: a carpet nearer than this would lie under the front feet at the start
 
 
 def perturbations(key, n: int, angle: float, velocity: float | None = None,
@@ -90,6 +93,26 @@ def period_experiment(cfg, genome, factors=PERIOD_FACTORS, engine: str = "native
     return np.array(out)
 
 
+def carpet_experiment(cfg, genome, frictions=CARPET_FRICTIONS, at: float | None = None,
+                      engine: str = "native", n: int = 8, angle: float | None = None,
+                      key=None) -> tuple[float, np.ndarray, np.ndarray]:
+    """The walker meets carpet (the paper's future work: "effectively dieing the instant the
+    terrain changes"): the config's floor up to x = `at`, carpet of each friction from there, on
+    the same n perturbed re-trials as the period experiment. `at` None: halfway along the
+    walker's mean distance on the config's own floor (at least CARPET_MIN_AT). Returns `at`, the
+    (n,) distances on the config's own floor and the (len(frictions), n) distances."""
+    angle = cfg.retrial_angle if angle is None else angle
+    key = jax.random.PRNGKey(cfg.seed + 15485863) if key is None else key
+    pert = perturbations(key, n, angle)
+    g = np.asarray(genome, np.float32)
+    own = replay.distances(cfg, g, pert, engine=engine)[0]
+    if at is None:
+        at = max(CARPET_MIN_AT, 0.5 * float(own.mean()))
+    out = [replay.distances(dataclasses.replace(cfg, carpet_at=float(at), carpet_friction=float(mu)),
+                            g, pert, engine=engine)[0] for mu in frictions]
+    return float(at), own, np.array(out)
+
+
 def gait_of(traj: replay.Trajectory) -> dict:
     """Gait class from the feet, and from feet-or-shins (a robot walking on its knees)."""
     z = traj.torso_pos[:, 2]
@@ -127,6 +150,11 @@ def analyze(result, out_dir: str | os.PathLike, engine: str = "native",
                                   for k, v in frag.items()))
     periods = period_experiment(cfg, genome, engine=engine, n=period_n)
     plots.period_experiment(PERIOD_FACTORS, periods, out / "period_experiment.png")
+    at, own, carpet = carpet_experiment(cfg, genome, engine=engine, n=period_n)
+    plots.carpet_experiment(CARPET_FRICTIONS, carpet, at, cfg.friction, own,
+                            out / "carpet_experiment.png")
+    say(f"carpet from x = {at:.2f} m: " + ", ".join(
+        f"{mu:g}: {d:+.2f} m" for mu, d in zip(CARPET_FRICTIONS, carpet.mean(1))))
     plots.gene_drift(result.history["best_genome"], out / "gene_drift.png")
     plots.fitness(result.history, out / "fitness.png")
     engines = engine_comparison(cfg, genome, n=n, engines=tuple(compare)) if compare else {}
@@ -144,6 +172,9 @@ def analyze(result, out_dir: str | os.PathLike, engine: str = "native",
                            if e != "mjx" and "mjx" in engines},
         "period_experiment": {"factors": list(PERIOD_FACTORS), "mean": periods.mean(1).tolist(),
                               "distances": periods.tolist()},
+        "carpet_experiment": {"at": at, "frictions": list(CARPET_FRICTIONS),
+                              "mean": carpet.mean(1).tolist(), "distances": carpet.tolist(),
+                              "own_floor_mean": float(own.mean())},
         "oscillator_genes": dict(zip(plots.OSC_GENES, genome[-3:].tolist())),
         "founder": founder_stats(result.history["best_genome"]),
     }

@@ -114,6 +114,29 @@ def period_experiment(factors, distances, path=None):
     return _save(fig, path)
 
 
+def carpet_experiment(frictions, distances, at, floor_friction, own=None, path=None):
+    """Distance against the friction of a carpet from x = `at` on (mean and spread over
+    re-trials), with the walker's distance on its own floor and the carpet's start marked."""
+    d = np.asarray(distances)
+    fig, ax = plt.subplots(figsize=(6, 3.8))
+    ax.fill_between(frictions, d.min(axis=1), d.max(axis=1), color="tab:brown", alpha=0.2,
+                    label="min..max over re-trials")
+    ax.plot(frictions, d.mean(axis=1), "o-", color="tab:brown", label="mean, carpet")
+    if own is not None:
+        ax.axhline(float(np.mean(own)), color="tab:blue", ls="--",
+                   label=f"mean, no carpet (floor {floor_friction:g})")
+    ax.axhline(at, color="grey", ls=":", label=f"carpet starts ({at:.2f} m)")
+    ax.axvline(floor_friction, color="tab:blue", ls=":", lw=0.8)
+    ax.set_xscale("log")
+    ax.set_xticks(frictions, [f"{f:g}" for f in frictions])
+    ax.minorticks_off()
+    ax.set_xlabel("carpet friction coefficient")
+    ax.set_ylabel("forward distance (m)")
+    ax.set_title("floor, then carpet: a change of terrain")
+    ax.legend(fontsize=8)
+    return _save(fig, path)
+
+
 def gene_drift(best_genome_history, path=None):
     """The best genome of each generation, gene by gene (weights as colours; the period and the
     two phase offsets below): few founders, then small changes (the paper's founder effect)."""
@@ -181,5 +204,5 @@ def engines(groups: dict[str, np.ndarray], path=None):
     return _save(fig, path)
 
 
-__all__ = ["footfall", "neural_traces", "leg_outputs", "lag_stats", "period_experiment", "gene_drift",
-           "fitness", "fragility", "engines"]
+__all__ = ["footfall", "neural_traces", "leg_outputs", "lag_stats", "period_experiment",
+           "carpet_experiment", "gene_drift", "fitness", "fragility", "engines"]

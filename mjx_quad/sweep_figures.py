@@ -17,6 +17,7 @@ from mjx_quad.sweep_result import SweepResult, mean_ci95, run_value  # noqa: E40
 AXIS_LABELS = {"friction": "floor friction coefficient",
                "pitch": "floor pitch (rise over run; > 0 uphill)",
                "joint_strength": "joint strength (N m)",
+               "carpet_friction": "carpet friction coefficient (past Config.carpet_at)",
                "max_joint_speed": "joint speed at output 1 (rad/s)",
                "trial_seconds": "trial length (s)"}
 

@@ -4,13 +4,13 @@ import warnings
 import numpy as np
 import pytest
 
-from mjx_quad import body, cli, gait, render
+from mjx_quad import analysis, body, cli, gait, render
 from mjx_quad.replay import replay
 
 from conftest import TINY, run_notebook
 
 PICTURES = ("footfall.png", "neural_traces.png", "fragility.png", "period_experiment.png",
-            "gene_drift.png", "fitness.png", "engines.png")
+            "carpet_experiment.png", "gene_drift.png", "fitness.png", "engines.png")
 
 
 @pytest.fixture(scope="module")
@@ -57,6 +57,11 @@ def test_cli_analyze_and_render(saved, capsys):
     assert s["gait"]["feet"] in gait.GAITS
     assert len(s["period_experiment"]["mean"]) == 9 and s["distance"] == pytest.approx(
         s["speed"] * TINY.trial_seconds)
+    carpet = s["carpet_experiment"]
+    assert np.shape(carpet["distances"]) == (len(analysis.CARPET_FRICTIONS),
+                                             len(s["period_experiment"]["distances"][0]))
+    assert carpet["at"] == pytest.approx(max(analysis.CARPET_MIN_AT,
+                                             0.5 * carpet["own_floor_mean"]))
     video = saved / "w.gif"
     assert cli.main(["render", str(saved), "-o", str(video), "--seconds", "0.2",
                      "--size", "160x120"]) == 0
@@ -76,7 +81,7 @@ def test_notebook_runs_on_a_tiny_result(saved):
            "MJX_QUAD_COMPARE": "native"}      # the kernel would compile MJX anew
     text, images = run_notebook("analysis.ipynb", env, saved)
     assert "gait" in text and "period x 2.000" in text
-    assert images == 7      # six pictures and the engine comparison
+    assert images == 8      # seven pictures and the engine comparison
 
 
 @pytest.mark.parametrize("symmetry,rear_hip", [("shared_outputs", 2), ("single", 4)])

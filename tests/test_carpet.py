@@ -118,3 +118,13 @@ def test_engines_agree_on_a_carpet_under_the_front_feet():
     assert analysis.agree(s["native"], s["mjx"]), s
     flat = analysis.summarize(*replay.distances(TINY, g, pert, engine="native"))
     assert flat["mean"] != s["native"]["mean"]
+
+
+def test_carpet_experiment_of_the_walker():
+    """`analysis.carpet_experiment` on the evolved walker: a carpet of the floor's own friction
+    is no change at all (bit for bit); a sticky carpet halfway along costs it distance."""
+    r = Result.load(WALKER)
+    at, own, d = analysis.carpet_experiment(r.config, r.best_genome, frictions=(0.2, 1.5), n=3)
+    assert at == pytest.approx(0.5 * own.mean()) and at > 1.0
+    np.testing.assert_array_equal(d[0], own)
+    assert d[1].mean() < 0.8 * own.mean()
