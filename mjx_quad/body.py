@@ -22,6 +22,7 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 
+from mjx_quad.config import CARPET_FRICTION
 from mjx_quad.pytree import pytree_dataclass
 
 ASSET = Path(__file__).resolve().parent.parent / "assets" / "quadruped.xml"
@@ -105,7 +106,7 @@ class Physics:
     friction: jax.Array   # () floor friction coefficient
     pitch: jax.Array      # () floor slope along x (rise/run), >0 up hill
     strength: jax.Array   # () joint strength (N m)
-    carpet_friction: jax.Array   # () friction of the carpet, where `Config.carpet_at` lays one
+    carpet_friction: jax.Array | float = CARPET_FRICTION   # () of the Config.carpet_at carpet
 
 
 def physics_from_config(cfg) -> Physics:

@@ -90,6 +90,10 @@ INVALID = {
                                 "perturb_angle", "perturb_velocity", "perturb_friction",
                                 "retrial_angle", "friction")},
     **{f: _bad_pos for f in ("joint_strength", "max_joint_speed")},
+    "carpet_at": st.one_of(st.sampled_from([math.inf, -math.inf, math.nan]), st.booleans(),
+                           st.text(max_size=3)),
+    # without carpet_at, any carpet friction but the default is refused, not silently unused
+    "carpet_friction": st.one_of(_bad_nonneg, st.floats(0, 5).filter(lambda v: v != 0.6)),
     "trial_seconds": st.one_of(_bad_pos, st.floats(1e-9, 0.0024)),   # under one 5 ms time step
     "pitch": st.one_of(st.floats(0.4500001, 100), st.floats(-100, -0.4500001), st.just(math.inf)),
     "init_period": st.one_of(st.tuples(st.floats(1.3, 3.9), st.floats(0.1, 1.2)).filter(lambda t: t[0] > t[1]),
