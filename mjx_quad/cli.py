@@ -196,7 +196,17 @@ def _show(args) -> int:
           f"inputs {c.inputs} ({c.num_weights} weights)")
     print(f"best fitness {r.best_fitness:.4f} (generation {r.best_generation}); re-trials: "
           f"{r.fragility['mean']:.3f} +- {r.fragility['std']:.3f} m")
+    print(world(c))
     return 0
+
+
+def world(c) -> str:
+    """The physical setting of a run in one line: floor, slope, joints and any carpet."""
+    line = (f"floor friction {c.friction:g}, pitch {c.pitch:g}, joint strength "
+            f"{c.joint_strength:g} N m")
+    if c.carpet_at is not None:
+        line += f", carpet of friction {c.carpet_friction:g} from x = {c.carpet_at:g} m"
+    return line
 
 
 def _sweep(args) -> int:

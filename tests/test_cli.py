@@ -1,3 +1,4 @@
+import dataclasses
 import os
 import subprocess
 import sys
@@ -57,6 +58,10 @@ def test_cli_evolve_writes_result(tmp_path, capsys):
     assert "gen    2/4" in out and "robot-steps/s" in out
     r = Result.load(tmp_path / "r")
     assert r.config == TINY
+    assert cli.main(["show", str(tmp_path / "r")]) == 0
+    assert "floor friction 0.2, pitch 0, joint strength 1 N m\n" in capsys.readouterr().out
+    carpet = dataclasses.replace(TINY, carpet_at=0.5, carpet_friction=1.5)
+    assert cli.world(carpet).endswith(", carpet of friction 1.5 from x = 0.5 m")
     # the last line's whole-process seconds: at least evolve's own, and read on Linux
     age = cli._process_age_s()
     assert age is not None and r.timing["wall_s"] <= age < 24 * 3600
