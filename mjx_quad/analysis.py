@@ -22,12 +22,12 @@ import jax
 import numpy as np
 
 from mjx_quad import evolution, gait, plots, replay, rollout
-from mjx_quad.config import TIMESTEP
+from mjx_quad.config import CARPET_FRICTION, TIMESTEP
 from mjx_quad.result import write_atomic
 
 PERIOD_FACTORS = tuple(float(f) for f in np.round(2.0 ** np.linspace(-1, 1, 9), 3))
 CARPET_FRICTIONS = (0.05, 0.1, 0.2, 0.4, 0.6, 1.0, 1.5)
-CARPET_MIN_AT = 0.1   # m: a carpet nearer than this would lie under the front feet at the start
+CARPET_MIN_AT = 0.25  # m: past every geom at the start (front feet x = 0.11, head 0.20)
 
 
 def perturbations(key, n: int, angle: float, velocity: float | None = None,
@@ -97,19 +97,21 @@ def carpet_experiment(cfg, genome, frictions=CARPET_FRICTIONS, at: float | None 
                       engine: str = "native", n: int = 8, angle: float | None = None,
                       key=None) -> tuple[float, np.ndarray, np.ndarray]:
     """The walker meets carpet (the paper's future work: "effectively dieing the instant the
-    terrain changes"): the config's floor up to x = `at`, carpet of each friction from there, on
-    the same n perturbed re-trials as the period experiment. `at` None: halfway along the
-    walker's mean distance on the config's own floor (at least CARPET_MIN_AT). Returns `at`, the
-    (n,) distances on the config's own floor and the (len(frictions), n) distances."""
+    terrain changes"): the config's floor up to x = `at`, carpet of each friction from there
+    (in place of any carpet the config lays), on the same n perturbed re-trials as the period
+    experiment. `at` None: halfway along the walker's mean distance on the floor alone (at least
+    CARPET_MIN_AT). Returns `at`, the (n,) distances on the floor alone (no carpet) and the
+    (len(frictions), n) distances."""
     angle = cfg.retrial_angle if angle is None else angle
     key = jax.random.PRNGKey(cfg.seed + 15485863) if key is None else key
     pert = perturbations(key, n, angle)
     g = np.asarray(genome, np.float32)
-    own = replay.distances(cfg, g, pert, engine=engine)[0]
+    floor = dataclasses.replace(cfg, carpet_at=None, carpet_friction=CARPET_FRICTION)
+    own = replay.distances(floor, g, pert, engine=engine)[0]
     if at is None:
         at = max(CARPET_MIN_AT, 0.5 * float(own.mean()))
-    out = [replay.distances(dataclasses.replace(cfg, carpet_at=float(at), carpet_friction=float(mu)),
-                            g, pert, engine=engine)[0] for mu in frictions]
+    out = [replay.distances(dataclasses.replace(cfg, carpet_at=float(at), carpet_friction=mu),
+                            g, pert, engine=engine)[0] for mu in map(float, frictions)]
     return float(at), own, np.array(out)
 
 

@@ -22,7 +22,6 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 
-from mjx_quad.config import CARPET_FRICTION
 from mjx_quad.pytree import pytree_dataclass
 
 ASSET = Path(__file__).resolve().parent.parent / "assets" / "quadruped.xml"
@@ -106,7 +105,7 @@ class Physics:
     friction: jax.Array   # () floor friction coefficient
     pitch: jax.Array      # () floor slope along x (rise/run), >0 up hill
     strength: jax.Array   # () joint strength (N m)
-    carpet_friction: jax.Array | float = CARPET_FRICTION   # () of the Config.carpet_at carpet
+    carpet_friction: jax.Array   # () of the carpet that Config.carpet_at lays, if any
 
 
 def physics_from_config(cfg) -> Physics:
@@ -143,7 +142,7 @@ def on_carpet(m, geom_xpos: jax.Array, carpet_at: float, carpet_mu: jax.Array):
     `geom_xpos` is the Data's, so the kinematics of the state before the last step (at the first
     step, before any kinematics, every geom counts as at x = 0); the native replay does the same."""
     on = geom_xpos[pair_robot_geoms(m), 0] >= carpet_at
-    mu = jnp.where(on, carpet_mu.astype(m.pair_friction.dtype), m.pair_friction[:, 0])
+    mu = jnp.where(on, jnp.asarray(carpet_mu, m.pair_friction.dtype), m.pair_friction[:, 0])
     return m.replace(pair_friction=m.pair_friction.at[:, 0].set(mu).at[:, 1].set(mu))
 
 

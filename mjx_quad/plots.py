@@ -126,7 +126,8 @@ def carpet_experiment(frictions, distances, at, floor_friction, own=None, path=N
         ax.axhline(float(np.mean(own)), color="tab:blue", ls="--",
                    label=f"mean, no carpet (floor {floor_friction:g})")
     ax.axhline(at, color="grey", ls=":", label=f"carpet starts ({at:.2f} m)")
-    ax.axvline(floor_friction, color="tab:blue", ls=":", lw=0.8)
+    if floor_friction > 0:                      # the axis is logarithmic
+        ax.axvline(floor_friction, color="tab:blue", ls=":", lw=0.8)
     ax.set_xscale("log")
     ax.set_xticks(frictions, [f"{f:g}" for f in frictions])
     ax.minorticks_off()

@@ -113,7 +113,8 @@ def replay(cfg, genome, engine: str = "native", perturb: rollout.Perturbation | 
     """Run `genome` for one trial of `cfg` on `engine` (one of ENGINES) and record it.
 
     `perturb` (see `single_perturbation`) offsets the start joint angles and velocities and
-    scales the floor friction; `physics` overrides the config's friction, pitch and strength.
+    scales the floor friction; `physics` overrides the config's friction, pitch, strength and
+    carpet friction.
     """
     check_engine(engine)
     genome = _check_genome(cfg, genome)[None]

@@ -1,4 +1,5 @@
-"""A change of terrain along the way (`Config.carpet_at`): floor, then carpet of another friction."""
+"""A change of terrain along the way (`Config.carpet_at`): floor, then carpet of another
+friction."""
 
 import dataclasses
 from pathlib import Path
@@ -60,9 +61,11 @@ def test_on_carpet_sets_the_pairs_beyond_the_line():
 
 def test_carpet_far_away_or_everywhere_is_one_floor():
     """A carpet beyond reach leaves every trial as it was, bit for bit; a carpet under the whole
-    trial is a floor of the carpet's friction, bit for bit (minimal inputs: the robot does not
-    sense the friction)."""
-    pop = evolution.init_state(TINY, jax.random.PRNGKey(1)).population
+    trial is a floor of the carpet's friction, bit for bit, with each trial's friction scale
+    applied to both (minimal inputs: the robot does not sense the friction). MJX rollout (the
+    program evolve runs) and the C engine."""
+    scaled = dataclasses.replace(TINY, perturb_friction=0.3)
+    pop = evolution.init_state(scaled, jax.random.PRNGKey(1)).population
     pop = pop.at[:, :TINY.num_weights].multiply(10.0)          # a vigorous controller
     key = jax.random.PRNGKey(2)
 
@@ -70,33 +73,43 @@ def test_carpet_far_away_or_everywhere_is_one_floor():
         _, out = evolution._cached_score(cfg)(body.physics_from_config(cfg), pop, key)
         return np.asarray(out.distance)
 
-    flat = distances(dataclasses.replace(TINY, friction=0.9))
+    flat = distances(dataclasses.replace(scaled, friction=0.9))
     np.testing.assert_array_equal(
-        distances(dataclasses.replace(TINY, carpet_at=-1e3, carpet_friction=0.9)), flat)
+        distances(dataclasses.replace(scaled, carpet_at=-1e3, carpet_friction=0.9)), flat)
     assert np.abs(flat).max() > 1e-3
     g = np.asarray(pop[0])
-    pert = analysis.perturbations(jax.random.PRNGKey(5), 3, 0.05)
+    pert = analysis.perturbations(jax.random.PRNGKey(5), 3, 0.05, friction=0.3)
+    assert np.ptp(np.asarray(pert.friction_scale)) > 0.05
+    native = lambda cfg: replay.distances(cfg, g, pert, engine="native")[0]
     for cfg in (dataclasses.replace(TINY, carpet_at=1e3, carpet_friction=1.5),
                 dataclasses.replace(TINY, carpet_at=-1e3, carpet_friction=0.2)):
-        d, _ = replay.distances(cfg, g, pert, engine="native")
-        np.testing.assert_array_equal(d, replay.distances(TINY, g, pert, engine="native")[0])
+        np.testing.assert_array_equal(native(cfg), native(TINY))
+    np.testing.assert_array_equal(
+        native(dataclasses.replace(TINY, carpet_at=-1e3, carpet_friction=0.9)),
+        native(dataclasses.replace(TINY, friction=0.9)))
 
 
-def test_walker_meets_the_carpet_where_it_lies():
-    """The evolved walker's native trajectory is the flat floor's, bit for bit, until a geom
-    that pairs with the floor reaches x = 1 m; a sticky carpet from there stops it short."""
-    r = Result.load(WALKER)
-    flat = replay.replay(r.config, r.best_genome)
-    cfg = dataclasses.replace(r.config, carpet_at=1.0, carpet_friction=1.5)
-    rug = replay.replay(cfg, r.best_genome)
+def _reach(qpos):
+    """(T,) the largest x of a geom paired with the floor, state by state."""
     m = body.load_mj_model()
     d, geoms = mujoco.MjData(m), body.pair_robot_geoms(m)
-    reach = np.empty(len(flat.qpos))
-    for i, q in enumerate(flat.qpos):
+    out = np.empty(len(qpos))
+    for i, q in enumerate(qpos):
         d.qpos[:] = q
         mujoco.mj_kinematics(m, d)
-        reach[i] = d.geom_xpos[geoms, 0].max()
-    first = int(np.argmax(reach >= 1.0))        # the first state with a geom on the carpet
+        out[i] = d.geom_xpos[geoms, 0].max()
+    return out
+
+
+@pytest.mark.parametrize("engine", replay.ENGINES)
+def test_walker_meets_the_carpet_where_it_lies(engine):
+    """The evolved walker's trajectory is the flat floor's, bit for bit, until a geom that pairs
+    with the floor reaches x = 1 m; a sticky carpet from there stops it short."""
+    r = Result.load(WALKER)
+    flat = replay.replay(r.config, r.best_genome, engine)
+    cfg = dataclasses.replace(r.config, carpet_at=1.0, carpet_friction=1.5)
+    rug = replay.replay(cfg, r.best_genome, engine)
+    first = int(np.argmax(_reach(flat.qpos) >= 1.0))   # the first state with a geom on the carpet
     assert 0 < first < len(flat.qpos) - 100
     # step `first + 1` is the first to read that state's kinematics: its result is state first+2
     np.testing.assert_array_equal(rug.qpos[:first + 2], flat.qpos[:first + 2])
@@ -104,25 +117,23 @@ def test_walker_meets_the_carpet_where_it_lies():
     assert rug.distance < 0.8 * flat.distance
 
 
-def test_engines_agree_on_a_carpet_under_the_front_feet():
-    """Native and MJX over the same 16 perturbed re-trials, the front feet starting on a carpet
-    five times as grippy as the floor under the rear feet (as tests/test_replay.py's check)."""
-    cfg = dataclasses.replace(TINY, carpet_at=0.0, carpet_friction=1.0)
-    g = evolution.init_state(TINY, jax.random.PRNGKey(4)).population[0]
-    g = np.asarray(g).copy()
-    g[:TINY.num_weights] *= 20.0                    # a vigorous controller, so trials spread
-    pert = analysis.perturbations(jax.random.PRNGKey(5), replay.MJX_BATCH, 0.1)
-    s = {e: analysis.summarize(*replay.distances(cfg, g, pert, engine=e))
+def test_engines_agree_on_the_walkers_carpet():
+    """Native and MJX over the same 16 perturbed re-trials of the walker meeting a carpet of 0.6
+    at x = 1 m (as tests/test_replay.py's check); the carpet costs both about a fifth of the
+    distance, far more than their difference, so an engine that ignored it would disagree."""
+    r = Result.load(WALKER)
+    cfg = dataclasses.replace(r.config, carpet_at=1.0, carpet_friction=0.6)
+    pert = analysis.perturbations(jax.random.PRNGKey(5), replay.MJX_BATCH, r.config.retrial_angle)
+    s = {e: analysis.summarize(*replay.distances(cfg, r.best_genome, pert, engine=e))
          for e in replay.ENGINES}
-    assert s["mjx"]["std"] > 1e-3 and s["mjx"]["unstable"] == 0
-    assert analysis.agree(s["native"], s["mjx"]), s
-    flat = analysis.summarize(*replay.distances(TINY, g, pert, engine="native"))
-    assert flat["mean"] != s["native"]["mean"]
+    assert s["mjx"]["unstable"] == 0 and analysis.agree(s["native"], s["mjx"]), s
+    flat = analysis.summarize(*replay.distances(r.config, r.best_genome, pert, engine="native"))
+    assert max(s["native"]["mean"], s["mjx"]["mean"]) < 0.9 * flat["mean"]
 
 
 def test_carpet_experiment_of_the_walker():
-    """`analysis.carpet_experiment` on the evolved walker: a carpet of the floor's own friction
-    is no change at all (bit for bit); a sticky carpet halfway along costs it distance."""
+    """`analysis.carpet_experiment` on the evolved walker (C engine): a carpet of the floor's own
+    friction is no change at all (bit for bit); a sticky carpet halfway along costs it distance."""
     r = Result.load(WALKER)
     at, own, d = analysis.carpet_experiment(r.config, r.best_genome, frictions=(0.2, 1.5), n=3)
     assert at == pytest.approx(0.5 * own.mean()) and at > 1.0
