@@ -99,9 +99,9 @@ def carpet_experiment(cfg, genome, frictions=CARPET_FRICTIONS, at: float | None 
     """The walker meets carpet (the paper's future work: "effectively dieing the instant the
     terrain changes"): the config's floor up to x = `at`, carpet of each friction from there
     (in place of any carpet the config lays), on the same n perturbed re-trials as the period
-    experiment. `at` None: halfway along the walker's mean distance on the floor alone (at least
-    CARPET_MIN_AT). Returns `at`, the (n,) distances on the floor alone (no carpet) and the
-    (len(frictions), n) distances."""
+    experiment. `at` None: where the config lays its carpet, else halfway along the walker's mean
+    distance on the floor alone (at least CARPET_MIN_AT). Returns `at`, the (n,) distances on the
+    floor alone (no carpet) and the (len(frictions), n) distances."""
     angle = cfg.retrial_angle if angle is None else angle
     key = jax.random.PRNGKey(cfg.seed + 15485863) if key is None else key
     pert = perturbations(key, n, angle)
@@ -109,7 +109,8 @@ def carpet_experiment(cfg, genome, frictions=CARPET_FRICTIONS, at: float | None 
     floor = dataclasses.replace(cfg, carpet_at=None, carpet_friction=CARPET_FRICTION)
     own = replay.distances(floor, g, pert, engine=engine)[0]
     if at is None:
-        at = max(CARPET_MIN_AT, 0.5 * float(own.mean()))
+        at = cfg.carpet_at if cfg.carpet_at is not None else max(CARPET_MIN_AT,
+                                                                   0.5 * float(own.mean()))
     out = [replay.distances(dataclasses.replace(cfg, carpet_at=float(at), carpet_friction=mu),
                             g, pert, engine=engine)[0] for mu in map(float, frictions)]
     return float(at), own, np.array(out)

@@ -139,3 +139,12 @@ def test_carpet_experiment_of_the_walker():
     assert at == pytest.approx(0.5 * own.mean()) and at > 1.0
     np.testing.assert_array_equal(d[0], own)
     assert d[1].mean() < 0.8 * own.mean()
+    # a walker evolved across a carpet meets the other carpets where its own lay, and its
+    # baseline is the floor alone
+    carpeted = dataclasses.replace(r.config, carpet_at=0.7, carpet_friction=1.5)
+    at, own2, d2 = analysis.carpet_experiment(carpeted, r.best_genome, frictions=(1.5,), n=3)
+    assert at == 0.7
+    np.testing.assert_array_equal(own2, own)
+    pert = analysis.perturbations(jax.random.PRNGKey(r.config.seed + 15485863), 3,
+                                  r.config.retrial_angle)      # the period experiment's
+    np.testing.assert_array_equal(d2[0], replay.distances(carpeted, r.best_genome, pert)[0])
