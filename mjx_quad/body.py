@@ -146,10 +146,11 @@ def on_carpet(m, geom_xpos: jax.Array, carpet_at: float, carpet_mu: jax.Array):
     return m.replace(pair_friction=m.pair_friction.at[:, 0].set(mu).at[:, 1].set(mu))
 
 
-def on_carpet_native(m: mujoco.MjModel, d: mujoco.MjData, carpet_at: float, floor_mu: float,
-                     carpet_mu: float) -> None:
-    """`on_carpet` for the C engine: sets `m.pair_friction` in place before `mj_step(m, d)`."""
-    mu = np.where(d.geom_xpos[pair_robot_geoms(m), 0] >= carpet_at, carpet_mu, floor_mu)
+def on_carpet_native(m: mujoco.MjModel, d: mujoco.MjData, geoms: np.ndarray, carpet_at: float,
+                     floor_mu: float, carpet_mu: float) -> None:
+    """`on_carpet` for the C engine: sets `m.pair_friction` in place before `mj_step(m, d)`;
+    `geoms` is `pair_robot_geoms(m)`, found once (this runs every step)."""
+    mu = np.where(d.geom_xpos[geoms, 0] >= carpet_at, carpet_mu, floor_mu)
     m.pair_friction[:, 0] = mu
     m.pair_friction[:, 1] = mu
 

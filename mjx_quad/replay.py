@@ -220,6 +220,10 @@ def _native(cfg, genomes: np.ndarray, pert: rollout.Perturbation, phys: body.Phy
     """K native trials stepped in lockstep; the policy of all K is one jitted call a step."""
     base = body.configure(body.load_mj_model(), cfg)
     models = [body.apply_physics_native(base, phys, float(s)) for s in pert.friction_scale]
+    carpet_geoms = body.pair_robot_geoms(base)
+    # each trial's (floor, carpet) friction, both scaled by its friction scale
+    mus = [(float(m.pair_friction[0, 0]), float(phys.carpet_friction) * float(s))
+           for m, s in zip(models, pert.friction_scale)]
     legs = _legs(base)
     qpos0, qvel0 = body.start_pose(cfg.task)
     # the start state as rollout builds it, in float32, then widened for the C engine
@@ -245,9 +249,7 @@ def _native(cfg, genomes: np.ndarray, pert: rollout.Perturbation, phys: body.Phy
         for j, (m, d) in enumerate(zip(models, datas)):
             d.ctrl[:] = u[j]
             if cfg.carpet_at is not None:
-                fs = float(pert.friction_scale[j])
-                body.on_carpet_native(m, d, cfg.carpet_at, float(phys.friction) * fs,
-                                      float(phys.carpet_friction) * fs)
+                body.on_carpet_native(m, d, carpet_geoms, cfg.carpet_at, *mus[j])
             mujoco.mj_step(m, d)
         if record:
             # geom_xpos after mj_step are the kinematics of the state before it

@@ -55,7 +55,7 @@ def test_on_carpet_sets_the_pairs_beyond_the_line():
                                   np.asarray(mx.pair_friction[:, 2:]))   # spin and roll kept
     d = mujoco.MjData(m)
     d.geom_xpos[:] = xpos
-    body.on_carpet_native(m, d, 0.05, 0.2, 0.9)
+    body.on_carpet_native(m, d, geoms, 0.05, 0.2, 0.9)
     np.testing.assert_allclose(m.pair_friction[:, :2], np.c_[want, want], rtol=1e-6)
 
 
