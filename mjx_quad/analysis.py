@@ -77,13 +77,19 @@ def fragility(cfg, genome, engine: str = "native", n: int = 64, angle: float | N
             for name, p in groups.items()}
 
 
+def _experiment_perturbations(cfg, n: int, angle: float | None, key) -> rollout.Perturbation:
+    """The n re-trials the period and carpet experiments share: `angle` (default the config's
+    re-trial angle) from `key` (default one derived from the config's seed)."""
+    angle = cfg.retrial_angle if angle is None else angle
+    key = jax.random.PRNGKey(cfg.seed + 15485863) if key is None else key
+    return perturbations(key, n, angle)
+
+
 def period_experiment(cfg, genome, factors=PERIOD_FACTORS, engine: str = "native", n: int = 8,
                       angle: float | None = None, key=None) -> np.ndarray:
     """(len(factors), n) distances with the period gene scaled by each factor, each on the same
     n perturbed re-trials (the paper: a walker with a changed period stops walking)."""
-    angle = cfg.retrial_angle if angle is None else angle
-    key = jax.random.PRNGKey(cfg.seed + 15485863) if key is None else key
-    pert = perturbations(key, n, angle)
+    pert = _experiment_perturbations(cfg, n, angle, key)
     g = np.asarray(genome, np.float32)
     out = []
     for f in factors:
@@ -102,9 +108,7 @@ def carpet_experiment(cfg, genome, frictions=CARPET_FRICTIONS, at: float | None 
     experiment. `at` None: where the config lays its carpet, else halfway along the walker's mean
     distance on the floor alone (at least CARPET_MIN_AT). Returns `at`, the (n,) distances on the
     floor alone (no carpet) and the (len(frictions), n) distances."""
-    angle = cfg.retrial_angle if angle is None else angle
-    key = jax.random.PRNGKey(cfg.seed + 15485863) if key is None else key
-    pert = perturbations(key, n, angle)
+    pert = _experiment_perturbations(cfg, n, angle, key)
     g = np.asarray(genome, np.float32)
     floor = dataclasses.replace(cfg, carpet_at=None, carpet_friction=CARPET_FRICTION)
     own = replay.distances(floor, g, pert, engine=engine)[0]
