@@ -1,6 +1,6 @@
 """Experiments on an evolved genome and the `analyze` report of a result directory (paper:
 "Evolution of Walking": the period experiment and the founder effect; "Future Work": a walker
-meeting a change of terrain, floor then carpet; README "Determinism": a walker is judged by its
+meeting a change of terrain, floor then carpet, and rough ground; README "Determinism": a walker is judged by its
 distance over perturbed re-trials, never by one trajectory).
 
 Engines are compared over the *same* perturbed re-trials: their means agree when
@@ -22,12 +22,13 @@ import jax
 import numpy as np
 
 from mjx_quad import evolution, gait, plots, replay, rollout
-from mjx_quad.config import CARPET_FRICTION, TIMESTEP
+from mjx_quad.config import CARPET_FRICTION, ROUGH_HEIGHT, TIMESTEP
 from mjx_quad.result import write_atomic
 
 PERIOD_FACTORS = tuple(float(f) for f in np.round(2.0 ** np.linspace(-1, 1, 9), 3))
 CARPET_FRICTIONS = (0.05, 0.1, 0.2, 0.4, 0.6, 1.0, 1.5)
 CARPET_MIN_AT = 0.25  # m: past every geom at the start (front feet x = 0.11, head 0.20)
+ROUGH_HEIGHTS = (0.0, 0.005, 0.01, 0.02, 0.03, 0.05)   # m: the rough experiment's bumps
 
 
 def perturbations(key, n: int, angle: float, velocity: float | None = None,
@@ -120,6 +121,22 @@ def carpet_experiment(cfg, genome, frictions=CARPET_FRICTIONS, at: float | None 
     return float(at), own, np.array(out)
 
 
+def rough_experiment(cfg, genome, heights=ROUGH_HEIGHTS, engine: str = "native", n: int = 8,
+                     angle: float | None = None, key=None) -> tuple[np.ndarray, np.ndarray]:
+    """The walker on rough ground (the paper's future work), bumps up to each height, on the
+    same n perturbed re-trials as the period experiment, each re-trial on its own terrain (the
+    same terrain at every height, scaled). Returns the (n,) distances on the flat floor and the
+    (len(heights), n) distances; a height of 0 is the height field laid flat, whose contacts
+    MuJoCo makes another way than the plane's."""
+    pert = _experiment_perturbations(cfg, n, angle, key)
+    g = np.asarray(genome, np.float32)
+    flat = dataclasses.replace(cfg, terrain="flat", rough_height=ROUGH_HEIGHT)
+    own = replay.distances(flat, g, pert, engine=engine)[0]
+    out = [replay.distances(dataclasses.replace(cfg, terrain="rough", rough_height=h), g, pert,
+                            engine=engine)[0] for h in map(float, heights)]
+    return own, np.array(out)
+
+
 def gait_of(traj: replay.Trajectory) -> dict:
     """Gait class from the feet, and from feet-or-shins (a robot walking on its knees)."""
     z = traj.torso_pos[:, 2]
@@ -162,6 +179,11 @@ def analyze(result, out_dir: str | os.PathLike, engine: str = "native",
                             out / "carpet_experiment.png")
     say(f"carpet from x = {at:.2f} m: " + ", ".join(
         f"{mu:g}: {d:+.2f} m" for mu, d in zip(CARPET_FRICTIONS, carpet.mean(1))))
+    flat, rough = rough_experiment(cfg, genome, engine=engine, n=period_n)
+    plots.rough_experiment(ROUGH_HEIGHTS, rough, flat, cfg.rough_height if cfg.terrain == "rough"
+                           else None, out / "rough_experiment.png")
+    say("rough ground: " + ", ".join(f"{h:g} m: {d:+.2f} m"
+                                     for h, d in zip(ROUGH_HEIGHTS, rough.mean(1))))
     plots.gene_drift(result.history["best_genome"], out / "gene_drift.png")
     plots.fitness(result.history, out / "fitness.png")
     engines = engine_comparison(cfg, genome, n=n, engines=tuple(compare)) if compare else {}
@@ -182,6 +204,8 @@ def analyze(result, out_dir: str | os.PathLike, engine: str = "native",
         "carpet_experiment": {"at": at, "frictions": list(CARPET_FRICTIONS),
                               "mean": carpet.mean(1).tolist(), "distances": carpet.tolist(),
                               "own_floor_mean": float(own.mean())},
+        "rough_experiment": {"heights": list(ROUGH_HEIGHTS), "mean": rough.mean(1).tolist(),
+                             "distances": rough.tolist(), "flat_mean": float(flat.mean())},
         "oscillator_genes": dict(zip(plots.OSC_GENES, genome[-3:].tolist())),
         "founder": founder_stats(result.history["best_genome"]),
     }
@@ -229,4 +253,5 @@ def _json(x):
 
 
 __all__ = ["agree", "analyze", "engine_comparison", "fragility", "period_experiment",
-           "perturbations", "summarize", "PERIOD_FACTORS"]
+           "carpet_experiment", "rough_experiment", "perturbations", "summarize",
+           "PERIOD_FACTORS", "CARPET_FRICTIONS", "ROUGH_HEIGHTS"]

@@ -7,6 +7,7 @@ re-reading XML, so one compiled program can `vmap` over them:
   pitch     -> gravity tilted about y by atan(pitch): an infinite plane tilted by the slope is the
                same physics as a flat plane under tilted gravity, and x stays the along-slope axis
   strength  -> `actuator_forcerange` of the velocity servos (+-strength N m)
+  rough     -> the floor's pairs on a height field (`terrain`), its heights set per trial
   carpet    -> each step, `pair_friction` of the pairs whose robot geom is at x >= carpet_at
                (`Config.carpet_at`) set to the carpet's friction: a change of terrain along the
                way, as the paper's "future work" asks ("floor and carpet")
@@ -22,6 +23,7 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 
+from mjx_quad import terrain as terrain_lib
 from mjx_quad.pytree import pytree_dataclass
 
 ASSET = Path(__file__).resolve().parent.parent / "assets" / "quadruped.xml"
@@ -44,13 +46,23 @@ class AssetError(ValueError):
     """The MJCF file is missing, malformed, or lacks names the code needs."""
 
 
-def load_mj_model(path: str | os.PathLike | None = None) -> mujoco.MjModel:
-    """Load the MJCF body and check that every joint, actuator, geom, pair and sensor exists."""
+def load_mj_model(path: str | os.PathLike | None = None, terrain: str = "flat") -> mujoco.MjModel:
+    """Load the MJCF body and check that every joint, actuator, geom, pair and sensor exists.
+    With `terrain="rough"`, the floor's contact pairs are moved onto rough ground (`terrain`)."""
     path = Path(path) if path is not None else ASSET
     if not path.is_file():
         raise AssetError(f"MJCF file not found: {path}")
     try:
-        m = mujoco.MjModel.from_xml_path(str(path))
+        if terrain == "flat":
+            m = mujoco.MjModel.from_xml_path(str(path))
+        elif terrain == "rough":
+            spec = mujoco.MjSpec.from_file(str(path))
+            terrain_lib.add_to(spec, FLOOR)
+            m = spec.compile()
+        else:
+            raise AssetError(f"terrain={terrain!r}: 'flat' or 'rough'")
+    except AssetError:
+        raise
     except Exception as e:  # mujoco raises ValueError with the parser's message
         raise AssetError(f"cannot load MJCF {path}: {e}") from None
     missing = []
@@ -69,12 +81,18 @@ def load_mj_model(path: str | os.PathLike | None = None) -> mujoco.MjModel:
             raise AssetError(f"MJCF {path}: joint '{name}' must be hinge number {i} after the root")
         if m.actuator_trnid[i, 0] != mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, name):
             raise AssetError(f"MJCF {path}: actuator {i} must drive joint '{name}'")
-    floor = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, FLOOR)
+    floor = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM,
+                              terrain_lib.NAME if terrain == "rough" else FLOOR)
     paired = {int(g) for g1, g2 in zip(m.pair_geom1, m.pair_geom2) for g in (g1, g2) if g != floor}
     for name in CONTACT_GEOMS:
         if mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, name) not in paired:
             raise AssetError(f"MJCF {path}: geom '{name}' needs a <pair> with '{FLOOR}'")
     return m
+
+
+def has_rough_ground(m) -> bool:
+    """Whether a model (MjModel or MJX) was loaded with `terrain="rough"`."""
+    return int(m.nhfield) > 0
 
 
 def configure(m: mujoco.MjModel, cfg) -> mujoco.MjModel:
@@ -85,6 +103,9 @@ def configure(m: mujoco.MjModel, cfg) -> mujoco.MjModel:
     if abs(m.opt.timestep - TIMESTEP) > 1e-12:
         raise AssetError(f"the model's time step is {m.opt.timestep:g} s; trials, the oscillator "
                          f"and the policy are counted in steps of {TIMESTEP:g} s")
+    if has_rough_ground(m) != (cfg.terrain == "rough"):
+        raise AssetError(f"Config.terrain={cfg.terrain!r} needs a model loaded with "
+                         f"body.load_mj_model(terrain={cfg.terrain!r})")
     m = _copy(m)
     m.opt.iterations = cfg.solver_iterations
     m.opt.ls_iterations = cfg.ls_iterations
@@ -106,12 +127,14 @@ class Physics:
     pitch: jax.Array      # () floor slope along x (rise/run), >0 up hill
     strength: jax.Array   # () joint strength (N m)
     carpet_friction: jax.Array   # () of the carpet that Config.carpet_at lays, if any
+    rough_height: jax.Array      # () m, the bumps of Config.terrain="rough", if it is
 
 
 def physics_from_config(cfg) -> Physics:
     return Physics(friction=jnp.float32(cfg.friction), pitch=jnp.float32(cfg.pitch),
                    strength=jnp.float32(cfg.joint_strength),
-                   carpet_friction=jnp.float32(cfg.carpet_friction))
+                   carpet_friction=jnp.float32(cfg.carpet_friction),
+                   rough_height=jnp.float32(cfg.rough_height))
 
 
 def gravity(pitch: jax.Array) -> jax.Array:

@@ -201,9 +201,12 @@ def _show(args) -> int:
 
 
 def world(c) -> str:
-    """The physical setting of a run in one line: floor, slope, joints and any carpet."""
+    """The physical setting of a run in one line: floor, slope, joints, any rough ground and
+    any carpet."""
     line = (f"floor friction {c.friction:g}, pitch {c.pitch:g}, joint strength "
             f"{c.joint_strength:g} N m")
+    if c.terrain == "rough":
+        line += f", rough ground (bumps up to {c.rough_height:g} m)"
     if c.carpet_at is not None:
         line += f", carpet of friction {c.carpet_friction:g} from x = {c.carpet_at:g} m"
     return line

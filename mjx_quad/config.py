@@ -20,6 +20,9 @@ SYMMETRIES = ("two_networks", "single", "shared_outputs")
 IMPLS = ("jax", "warp")
 LINE_SEARCHES = ("zoom", "exact")
 CARPET_FRICTION = 0.6       # Config.carpet_friction's default
+TERRAINS = ("flat", "rough")
+ROUGH_HEIGHT = 0.02         # Config.rough_height's default (m)
+ROUGH_MAX = 0.1             # its largest value: the height field's elevation scale (terrain.py)
 PITCH_RANGE = (-0.45, 0.45)  # supported slopes (rise over run); the paper used -0.3 .. 0.2
 
 
@@ -73,6 +76,9 @@ class Config:
                                          # (the paper's future work: a change of terrain);
                                          # None: one floor, as in the paper
     carpet_friction: float = CARPET_FRICTION   # the carpet's friction coefficient
+    terrain: str = "flat"                # "flat" (the paper's floor) or "rough": random bumps,
+                                         # new for each trial (mjx_quad.terrain; future work)
+    rough_height: float = ROUGH_HEIGHT   # m: the bumps' heights are uniform in [0, this]
     solver_iterations: int = 4
     ls_iterations: int = 6
     unroll: int = 1                      # time steps per iteration of the trial's lax.scan
@@ -154,7 +160,10 @@ class Config:
 
     @property
     def perturbed(self) -> bool:
-        return max(self.perturb_angle, self.perturb_velocity, self.perturb_friction) > 0
+        """Whether each trial is drawn afresh: start-state or friction noise, or rough ground
+        (a new terrain each trial)."""
+        return (max(self.perturb_angle, self.perturb_velocity, self.perturb_friction) > 0
+                or self.terrain == "rough")
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
@@ -262,6 +271,13 @@ def _validate(c: Config) -> None:
     if c.carpet_at is None and c.carpet_friction != CARPET_FRICTION:
         _fail("carpet_friction", c.carpet_friction,
               f"left at {CARPET_FRICTION} without carpet_at (there is no carpet to apply it to)")
+    if c.terrain not in TERRAINS:
+        _fail("terrain", c.terrain, f"one of {TERRAINS}")
+    if not _is_num(c.rough_height) or not 0 <= c.rough_height <= ROUGH_MAX:
+        _fail("rough_height", c.rough_height, f"a height in [0, {ROUGH_MAX}] m")
+    if c.terrain == "flat" and c.rough_height != ROUGH_HEIGHT:
+        _fail("rough_height", c.rough_height,
+              f"left at {ROUGH_HEIGHT} with terrain='flat' (set terrain='rough' for bumps)")
     for name in ("init_period", "period_bounds"):
         v = getattr(c, name)
         if (not isinstance(v, tuple) or len(v) != 2 or not all(_is_num(x) for x in v)

@@ -442,8 +442,8 @@ def _check_key(key):
 # stacked into one vmapped sweep program.)
 NOT_COMPILED = ("generations", "seed", "chunk", "checkpoint_every", "keep_checkpoints",
                 "retrials", "retrial_angle", "friction", "pitch", "joint_strength",
-                "carpet_friction", "mutation_rate", "mutation_scale", "init_weight_scale",
-                "init_output_scale")
+                "carpet_friction", "rough_height", "mutation_rate", "mutation_scale",
+                "init_weight_scale", "init_output_scale")
 
 
 def _program_config(cfg: Config) -> Config:

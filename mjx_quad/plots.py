@@ -138,6 +138,25 @@ def carpet_experiment(frictions, distances, at, floor_friction, own=None, path=N
     return _save(fig, path)
 
 
+def rough_experiment(heights, distances, flat=None, evolved_on=None, path=None):
+    """Distance against the bump height of rough ground (mean and spread over re-trials), with
+    the walker's distance on the flat floor and the height it evolved on, if any, marked."""
+    d = np.asarray(distances)
+    fig, ax = plt.subplots(figsize=(6, 3.8))
+    ax.fill_between(heights, d.min(axis=1), d.max(axis=1), color="tab:olive", alpha=0.2,
+                    label="min..max over re-trials")
+    ax.plot(heights, d.mean(axis=1), "o-", color="tab:olive", label="mean, rough ground")
+    if flat is not None:
+        ax.axhline(float(np.mean(flat)), color="tab:blue", ls="--", label="mean, flat floor")
+    if evolved_on is not None:
+        ax.axvline(evolved_on, color="grey", ls=":", label=f"evolved on {evolved_on:g} m")
+    ax.set_xlabel("largest bump height (m)")
+    ax.set_ylabel("forward distance (m)")
+    ax.set_title("rough ground: a new terrain each re-trial")
+    ax.legend(fontsize=8)
+    return _save(fig, path)
+
+
 def gene_drift(best_genome_history, path=None):
     """The best genome of each generation, gene by gene (weights as colours; the period and the
     two phase offsets below): few founders, then small changes (the paper's founder effect)."""
@@ -206,4 +225,4 @@ def engines(groups: dict[str, np.ndarray], path=None):
 
 
 __all__ = ["footfall", "neural_traces", "leg_outputs", "lag_stats", "period_experiment",
-           "carpet_experiment", "gene_drift", "fitness", "fragility", "engines"]
+           "carpet_experiment", "rough_experiment", "gene_drift", "fitness", "fragility", "engines"]

@@ -20,7 +20,7 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-from mjx_quad import body
+from mjx_quad import body, terrain
 from mjx_quad.config import TIMESTEP
 
 CAMERA = "track"
@@ -50,12 +50,16 @@ CARPET_LENGTH = 50.0   # m drawn beyond `carpet_at` (the physics' carpet goes on
 
 
 def frames(qpos: np.ndarray, every: int = 8, width: int = 320, height: int = 240,
-           physics: body.Physics | None = None, carpet_at: float | None = None) -> np.ndarray:
+           physics: body.Physics | None = None, carpet_at: float | None = None,
+           ground: np.ndarray | None = None) -> np.ndarray:
     """(F, height, width, 3) uint8 images of recorded (T, 15) poses, one per `every` steps; the
-    floor from `carpet_at` on drawn as carpet (`Config.carpet_at`), if given."""
-    m = body.load_mj_model()
+    floor from `carpet_at` on drawn as carpet (`Config.carpet_at`), if given, and the rough
+    ground of heights `ground` (`replay.Trajectory.ground`), if given."""
+    m = body.load_mj_model(terrain="flat" if ground is None else "rough")
     if physics is not None:
         m = body.apply_physics_native(m, physics)
+    if ground is not None:   # before the renderer is made: it uploads the height field then
+        m.hfield_data[:] = np.asarray(terrain.hfield_data(ground))
     d = mujoco.MjData(m)
     r = _renderer(m, width, height)
     out = []
@@ -152,5 +156,6 @@ def render(cfg, genome, path: str | os.PathLike, engine: str = "native", fps: fl
     every = max(1, int(round(1.0 / (fps * TIMESTEP))))
     traj = replay_lib.replay(cfg, genome, engine=engine, perturb=perturb)
     qpos = traj.qpos if seconds is None else traj.qpos[: int(round(seconds / TIMESTEP))]
-    images = frames(qpos, every, width, height, body.physics_from_config(cfg), cfg.carpet_at)
+    images = frames(qpos, every, width, height, body.physics_from_config(cfg), cfg.carpet_at,
+                    traj.ground)
     return write(images, path, 1.0 / (every * TIMESTEP))

@@ -13,7 +13,9 @@ the same way: one step with every servo saturated gives the same joint velocitie
 Time convention: record i holds the state at t = i * TIMESTEP (before step i), the oscillator,
 network inputs and outputs computed from it, and the foot contacts of that state. A foot touches
 the floor when its sphere's contact distance to the floor plane (z = 0) is <= 0, which is the
-distance MuJoCo's sphere-plane collision computes.
+distance MuJoCo's sphere-plane collision computes; on rough ground, when its centre is within a
+radius of the plane of the ground's triangle under it (`terrain.ground_distance`: MuJoCo's own
+foot contacts at 99% of the steps of a walker on bumps of 0.03 m, tests/test_rough.py).
 
 Single trajectories are chaotic (README "Determinism"), so compare engines with
 `distances` over perturbed re-trials, never one trajectory against another.
@@ -29,7 +31,7 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 
-from mjx_quad import body, policy, rollout, xla
+from mjx_quad import body, policy, rollout, terrain, xla
 from mjx_quad.config import TIMESTEP
 
 ENGINES = ("native", "mjx")
@@ -51,6 +53,8 @@ class Trajectory:
     final_qpos: np.ndarray  # (15,) after the last step
     final_qvel: np.ndarray  # (14,)
     peak_speed_sq: float    # the torso's peak squared linear speed over the trial (m^2/s^2)
+    ground: np.ndarray | None = None   # (NROW, NCOL) heights (m) of the trial's rough ground
+                                       # (mjx_quad.terrain), None on the flat floor
 
     @property
     def torso_pos(self) -> np.ndarray:
@@ -92,12 +96,15 @@ def _unstable(q: np.ndarray, v: np.ndarray, peak_speed_sq) -> np.ndarray:
         return rollout.is_unstable(q, v, np.asarray(peak_speed_sq), xp=np)
 
 
-def single_perturbation(qpos=None, qvel=None, friction_scale: float = 1.0) -> rollout.Perturbation:
-    """A one-trial start perturbation: (8,) joint-angle and (8,) joint-velocity offsets."""
+def single_perturbation(qpos=None, qvel=None, friction_scale: float = 1.0,
+                        terrain: int = 0) -> rollout.Perturbation:
+    """A one-trial start perturbation: (8,) joint-angle and (8,) joint-velocity offsets, a
+    friction scale, and the seed of the trial's rough ground (used on rough terrain only)."""
     z = np.zeros(8, np.float32)
     return rollout.Perturbation(qpos=np.asarray(z if qpos is None else qpos, np.float32),
                                 qvel=np.asarray(z if qvel is None else qvel, np.float32),
-                                friction_scale=np.float32(friction_scale))
+                                friction_scale=np.float32(friction_scale),
+                                terrain=np.uint32(terrain))
 
 
 def _batched(pert: rollout.Perturbation | None, k: int) -> rollout.Perturbation:
@@ -105,16 +112,17 @@ def _batched(pert: rollout.Perturbation | None, k: int) -> rollout.Perturbation:
         return jax.device_get(rollout.no_perturbation(k))
     return rollout.Perturbation(qpos=np.asarray(pert.qpos, np.float32).reshape(k, 8),
                                 qvel=np.asarray(pert.qvel, np.float32).reshape(k, 8),
-                                friction_scale=np.asarray(pert.friction_scale, np.float32).reshape(k))
+                                friction_scale=np.asarray(pert.friction_scale, np.float32).reshape(k),
+                                terrain=np.asarray(pert.terrain, np.uint32).reshape(k))
 
 
 def replay(cfg, genome, engine: str = "native", perturb: rollout.Perturbation | None = None,
            physics: body.Physics | None = None) -> Trajectory:
     """Run `genome` for one trial of `cfg` on `engine` (one of ENGINES) and record it.
 
-    `perturb` (see `single_perturbation`) offsets the start joint angles and velocities and
-    scales the floor friction; `physics` overrides the config's friction, pitch, strength and
-    carpet friction.
+    `perturb` (see `single_perturbation`) offsets the start joint angles and velocities, scales
+    the floor friction and picks the rough ground (terrain seed 0 if not given); `physics`
+    overrides the config's friction, pitch, strength, carpet friction and bump height.
     """
     check_engine(engine)
     genome = _check_genome(cfg, genome)[None]
@@ -125,7 +133,8 @@ def replay(cfg, genome, engine: str = "native", perturb: rollout.Perturbation | 
     else:
         rec = jax.device_get(_mjx_fn(cfg, True)(phys, jnp.asarray(genome), pert))
     rec = {k: np.asarray(v)[0] for k, v in rec.items()}
-    return Trajectory(engine=engine, time=np.arange(cfg.steps) * TIMESTEP,
+    ground = (_ground(pert.terrain[0], phys.rough_height) if cfg.terrain == "rough" else None)
+    return Trajectory(engine=engine, time=np.arange(cfg.steps) * TIMESTEP, ground=ground,
                       contacts=rec.pop("contacts").astype(bool),
                       shin_contacts=rec.pop("shin_contacts").astype(bool),
                       peak_speed_sq=float(rec.pop("peak_speed_sq")), **rec)
@@ -207,19 +216,37 @@ def _legs(m: mujoco.MjModel) -> _Legs:
                  shin_radius=m.geom_size[shins, 0], shin_half=m.geom_size[shins, 1])
 
 
-def _touching(legs: _Legs, geom_xpos, geom_zz, xp=np):
+def _touching(legs: _Legs, geom_xpos, geom_zz, xp=np, ground=None):
     """(4,) foot and (4,) shin contacts from geom positions and the z-z entries of their frames:
-    the sphere's / capsule's distance to the floor plane z = 0 is <= 0."""
-    foot = geom_xpos[legs.feet, 2] - legs.foot_radius <= 0.0
-    shin_low = geom_xpos[legs.shins, 2] - xp.abs(geom_zz[legs.shins]) * legs.shin_half
-    return foot, shin_low - legs.shin_radius <= 0.0
+    the sphere's / capsule's distance to the floor plane z = 0 is <= 0; with `ground` (rough
+    heights), the distance of the sphere's centre (the capsule's lowest end) from the plane of
+    the ground's triangle under it is at most the radius."""
+    if ground is None:
+        foot = geom_xpos[legs.feet, 2] - legs.foot_radius <= 0.0
+        shin_low = geom_xpos[legs.shins, 2] - xp.abs(geom_zz[legs.shins]) * legs.shin_half
+        return foot, shin_low - legs.shin_radius <= 0.0
+    f, sh = geom_xpos[legs.feet], geom_xpos[legs.shins]
+    foot = terrain.ground_distance(ground, f[:, 0], f[:, 1], f[:, 2], xp) <= legs.foot_radius
+    shin_low = sh[:, 2] - xp.abs(geom_zz[legs.shins]) * legs.shin_half
+    shin = terrain.ground_distance(ground, sh[:, 0], sh[:, 1], shin_low, xp) <= legs.shin_radius
+    return foot, shin
+
+
+def _ground(seed, rough_height) -> np.ndarray:
+    """(NROW, NCOL) heights (m) of one trial's rough ground, as the programs lay it."""
+    return np.asarray(jax.device_get(terrain.heights(np.uint32(seed), np.float32(rough_height))))
 
 
 def _native(cfg, genomes: np.ndarray, pert: rollout.Perturbation, phys: body.Physics,
             record: bool) -> dict[str, np.ndarray]:
     """K native trials stepped in lockstep; the policy of all K is one jitted call a step."""
-    base = body.configure(body.load_mj_model(), cfg)
+    base = body.configure(body.load_mj_model(terrain=cfg.terrain), cfg)
     models = [body.apply_physics_native(base, phys, float(s)) for s in pert.friction_scale]
+    grounds = [None] * len(models)
+    if cfg.terrain == "rough":
+        grounds = [_ground(t, phys.rough_height) for t in pert.terrain]
+        for m, h in zip(models, grounds):
+            m.hfield_data[:] = np.asarray(terrain.hfield_data(h))
     carpet_geoms = body.pair_robot_geoms(base)
     # each trial's (floor, carpet) friction, both scaled by its friction scale
     mus = [(float(m.pair_friction[0, 0]), float(phys.carpet_friction) * float(s))
@@ -253,7 +280,8 @@ def _native(cfg, genomes: np.ndarray, pert: rollout.Perturbation, phys: body.Phy
             mujoco.mj_step(m, d)
         if record:
             # geom_xpos after mj_step are the kinematics of the state before it
-            touch = [_touching(legs, d.geom_xpos, d.geom_xmat[:, 8]) for d in datas]
+            touch = [_touching(legs, d.geom_xpos, d.geom_xmat[:, 8], np, h)
+                     for d, h in zip(datas, grounds)]
             for n, v in (("qpos", qpos), ("qvel", qvel), ("osc", osc), ("inputs", x),
                          ("outputs", out), ("contacts", np.stack([f for f, _ in touch])),
                          ("shin_contacts", np.stack([h for _, h in touch]))):
@@ -270,10 +298,14 @@ def _native(cfg, genomes: np.ndarray, pert: rollout.Perturbation, phys: body.Phy
 MJX_BATCH = 16   # MJX re-trials run in batches of this size (padded), so one compilation serves all
 
 
-def _mjx_trial(cfg, mx, phys, legs, record, d0, genome, pert_qpos, pert_qvel, friction_scale):
+def _mjx_trial(cfg, mx, phys, legs, record, d0, genome, pert_qpos, pert_qvel, friction_scale,
+               terrain_seed):
     """`rollout._trial`'s trial (one robot; vmapped) with the friction scale always applied,
     returning the per-step record when `record`. Checked against rollout in tests/test_replay.py."""
-    m, d = rollout.trial_start(cfg, mx, phys, d0, pert_qpos, pert_qvel, friction_scale)
+    m, d = rollout.trial_start(cfg, mx, phys, d0, pert_qpos, pert_qvel, friction_scale,
+                               terrain_seed)
+    ground = (terrain.heights(terrain_seed, phys.rough_height) if cfg.terrain == "rough"
+              else None)
     grav = body.gravity(phys.pitch)
 
     def step(carry, i):
@@ -285,7 +317,7 @@ def _mjx_trial(cfg, mx, phys, legs, record, d0, genome, pert_qpos, pert_qvel, fr
         if not record:
             return carry, None
         # d2's kinematics are those of the state d
-        foot, shin = _touching(legs, d2.geom_xpos, d2.geom_xmat[:, 2, 2], jnp)
+        foot, shin = _touching(legs, d2.geom_xpos, d2.geom_xmat[:, 2, 2], jnp, ground)
         return carry, {"qpos": d.qpos, "qvel": d.qvel, "osc": osc, "inputs": x, "outputs": out,
                        "contacts": foot, "shin_contacts": shin}
 
@@ -304,7 +336,7 @@ def _mjx_fn(cfg, record: bool):
 def _mjx_fn_for(cfg, record: bool):
     from mjx_quad import evolution   # its compiled-model cache, shared with evolve()
     mx = evolution._default_model(cfg)
-    legs = _legs(body.load_mj_model())
+    legs = _legs(body.load_mj_model(terrain=cfg.terrain))
     legs = _Legs(feet=legs.feet, shins=legs.shins,
                  **{f: legs.__dict__[f].astype(np.float32)
                     for f in ("foot_radius", "shin_radius", "shin_half")})
@@ -314,7 +346,7 @@ def _mjx_fn_for(cfg, record: bool):
         c = rollout.resolved(cfg, mx, genomes.shape[0])
         d0 = rollout.initial_data(c, mx, genomes.shape[0])
         trial = functools.partial(_mjx_trial, c, mx, phys, legs, record, d0)
-        return jax.vmap(trial)(genomes, pert.qpos, pert.qvel, pert.friction_scale)
+        return jax.vmap(trial)(genomes, pert.qpos, pert.qvel, pert.friction_scale, pert.terrain)
 
     return run
 

@@ -24,7 +24,7 @@ import jax
 import jax.numpy as jnp
 from mujoco import mjx
 
-from mjx_quad import body, policy, solver_loop
+from mjx_quad import body, policy, solver_loop, terrain
 from mjx_quad.config import TIMESTEP, MissingPackageError
 from mjx_quad.pytree import pytree_dataclass
 
@@ -57,16 +57,23 @@ class Outcome:
 
 @pytree_dataclass
 class Perturbation:
-    """Per-trial start-state noise and friction scale, each with a leading (batch,) axis."""
+    """Per-trial start-state noise, friction scale and terrain, each with a leading (batch,)
+    axis."""
 
     qpos: jax.Array          # (batch, 8) added to the joint angles
     qvel: jax.Array          # (batch, 8) added to the joint velocities
     friction_scale: jax.Array  # (batch,)
+    terrain: jax.Array       # (batch,) uint32 seed of the trial's rough ground (terrain.heights);
+                             # unused on flat terrain
 
 
 def no_perturbation(batch: int) -> Perturbation:
     return Perturbation(qpos=jnp.zeros((batch, 8)), qvel=jnp.zeros((batch, 8)),
-                        friction_scale=jnp.ones(batch))
+                        friction_scale=jnp.ones(batch), terrain=jnp.zeros(batch, jnp.uint32))
+
+
+TERRAIN_STREAM = 3   # folded into a perturbation's key for its terrain seeds, so the start-state
+                     # and friction draws are the same with or without rough ground
 
 
 def sample_perturbation(key, batch: int, angle, velocity, friction) -> Perturbation:
@@ -74,7 +81,8 @@ def sample_perturbation(key, batch: int, angle, velocity, friction) -> Perturbat
     return Perturbation(
         qpos=angle * jax.random.normal(ka, (batch, 8)),
         qvel=velocity * jax.random.normal(kv, (batch, 8)),
-        friction_scale=jnp.maximum(1.0 + friction * jax.random.normal(kf, (batch,)), 0.0))
+        friction_scale=jnp.maximum(1.0 + friction * jax.random.normal(kf, (batch,)), 0.0),
+        terrain=jax.random.bits(jax.random.fold_in(key, TERRAIN_STREAM), (batch,), jnp.uint32))
 
 
 # Name of the vmapped axis over runs (sweep programs), so that a trial can count every robot of
@@ -115,7 +123,8 @@ def _warp_graph_mode(on_gpu: bool):
 def make_mjx_model(cfg, mj_model=None):
     """The config's MJX model (solver settings and `cfg.impl` applied), from the default asset if
     not given."""
-    m = body.configure(mj_model if mj_model is not None else body.load_mj_model(), cfg)
+    m = body.configure(mj_model if mj_model is not None else body.load_mj_model(terrain=cfg.terrain),
+                       cfg)
     if cfg.impl == "jax":
         return mjx.put_model(m)
     if importlib.util.find_spec("warp") is None:
@@ -191,12 +200,15 @@ def loop_inputs(m):
     return jax.tree.unflatten(tree, leaves)
 
 
-def trial_start(cfg, mx, phys, d0, pert_qpos, pert_qvel, friction_scale=None):
+def trial_start(cfg, mx, phys, d0, pert_qpos, pert_qvel, friction_scale=None, terrain_seed=None):
     """One robot's model for the scan over steps (`phys` applied to `mx`, the floor's friction
-    scaled by `friction_scale` unless None) and its first Data: `d0` in the task's start pose
-    with the perturbation added to the joints."""
+    scaled by `friction_scale` unless None, the rough ground of `terrain_seed` laid if the config
+    asks for it) and its first Data: `d0` in the task's start pose with the perturbation added
+    to the joints."""
     m = (body.apply_physics(mx, phys) if friction_scale is None
          else body.apply_physics(mx, phys, friction_scale))
+    if cfg.terrain == "rough":
+        m = terrain.on_rough_ground(m, terrain_seed, phys.rough_height)
     qpos0, qvel0 = body.start_pose(cfg.task)
     qpos0 = jnp.asarray(qpos0, jnp.float32).at[7:15].add(pert_qpos)
     qvel0 = jnp.asarray(qvel0, jnp.float32).at[6:14].add(pert_qvel)
@@ -217,10 +229,10 @@ def carpet_mu(phys, friction_scale=None):
     return phys.carpet_friction if friction_scale is None else phys.carpet_friction * friction_scale
 
 
-def _trial(cfg, mx, phys, d0, genome, pert_qpos, pert_qvel, friction_scale):
+def _trial(cfg, mx, phys, d0, genome, pert_qpos, pert_qvel, friction_scale, terrain_seed):
     """One robot, one trial (vmapped by `simulate`), from `d0` (`initial_data`)."""
     scale = friction_scale if cfg.perturb_friction > 0 else None
-    m, d = trial_start(cfg, mx, phys, d0, pert_qpos, pert_qvel, scale)
+    m, d = trial_start(cfg, mx, phys, d0, pert_qpos, pert_qvel, scale, terrain_seed)
     mu = carpet_mu(phys, scale)
     x0 = d.qpos[0]
     ctrl = policy.decode(cfg, genome)
@@ -256,7 +268,7 @@ def simulate(cfg, mx, phys, genomes: jax.Array, pert: Perturbation) -> Outcome:
     batch = genomes.shape[0]
     cfg = resolved(cfg, mx, batch)
     run = functools.partial(_trial, cfg, mx, phys, initial_data(cfg, mx, batch))
-    return jax.vmap(run)(genomes, pert.qpos, pert.qvel, pert.friction_scale)
+    return jax.vmap(run)(genomes, pert.qpos, pert.qvel, pert.friction_scale, pert.terrain)
 
 
 def score(cfg, mx, phys, genomes: jax.Array, key) -> tuple[jax.Array, Outcome]:

@@ -44,8 +44,8 @@ from mjx_quad.config import RESUME_FREE, Config, ConfigError
 from mjx_quad.result import Result
 
 # Config fields a grid may vary inside one program, and where they live in `evolution.Params`.
-ARRAY_FIELDS = ("friction", "pitch", "joint_strength", "carpet_friction", "mutation_scale",
-                "mutation_rate")
+ARRAY_FIELDS = ("friction", "pitch", "joint_strength", "carpet_friction", "rough_height",
+                "mutation_scale", "mutation_rate")
 MEMORY_FRACTION = 0.85   # of the device's memory limit a program may plan to use
 SWEEP_MANIFEST = "sweep-checkpoint.json"   # in a sweep's checkpoint directory
 

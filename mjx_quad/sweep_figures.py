@@ -18,6 +18,7 @@ AXIS_LABELS = {"friction": "floor friction coefficient",
                "pitch": "floor pitch (rise over run; > 0 uphill)",
                "joint_strength": "joint strength (N m)",
                "carpet_friction": "carpet friction coefficient (past Config.carpet_at)",
+               "rough_height": "rough ground: largest bump height (m)",
                "max_joint_speed": "joint speed at output 1 (rad/s)",
                "trial_seconds": "trial length (s)"}
 

@@ -89,7 +89,8 @@ def test_backward_motion_scores_zero():
 def test_physical_parameters_act_as_arrays():
     mx = rollout.make_mjx_model(TINY)
     phys = body.Physics(friction=jnp.float32(0.7), pitch=jnp.float32(0.2),
-                        strength=jnp.float32(2.5), carpet_friction=jnp.float32(0.6))
+                        strength=jnp.float32(2.5), carpet_friction=jnp.float32(0.6),
+                        rough_height=jnp.float32(0.02))
     m = body.apply_physics(mx, phys)
     np.testing.assert_allclose(np.asarray(m.pair_friction[:, :2]), 0.7)
     np.testing.assert_allclose(np.asarray(m.actuator_forcerange), [[-2.5, 2.5]] * 8)

@@ -131,7 +131,7 @@ def test_shape_fields_become_separate_programs(four_runs):
         sweep(TINY, {"frictoin": [0.1]}, seeds=[0], progress=None)
 
 
-@pytest.mark.parametrize("name", ["friction", "pitch", "strength", "inputs", "standing", "carpet"])
+@pytest.mark.parametrize("name", ["friction", "pitch", "strength", "inputs", "standing", "carpet", "rough"])
 def test_sweep_files_load(name):
     full = load_spec(ROOT / "sweeps" / f"{name}.toml")
     tiny = load_spec(ROOT / "sweeps" / f"{name}.toml", tiny=True)
