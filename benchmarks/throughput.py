@@ -122,7 +122,7 @@ def native(cfg, batch, steps, threads, repeats):
     as raw's) under the config's physics, on a persistent pool of `threads` threads writing
     into preallocated outputs, after one warm-up call."""
     from mujoco import rollout as mjr
-    m = body.apply_physics_native(body.configure(body.load_mj_model(), cfg),
+    m = body.apply_physics_native(body.configure(body.load_mj_model(terrain=cfg.terrain), cfg),
                                   body.physics_from_config(cfg))
     datas = [mujoco.MjData(m) for _ in range(threads)]
     d = mujoco.MjData(m)

@@ -1,15 +1,17 @@
-"""Rough ground (`Config.terrain="rough"`), the paper's future work ("rough ground"): the floor
-plane's contact pairs moved onto a MuJoCo height field of random bumps, drawn afresh for every
-trial from its perturbation (`rollout.Perturbation.terrain`), so a walker cannot learn one
-terrain by heart.
+"""Rough ground (`Config.terrain="rough"`), the paper's future work ("Rather than experiment with
+rough terrain, which would be a good avenue to pursue for future work, we chose to experiment with
+altering the friction of the flat floor"): the floor plane's contact pairs moved onto a MuJoCo
+height field of random bumps, drawn afresh for every trial from its perturbation
+(`rollout.Perturbation.terrain`), so a walker cannot learn one terrain by heart.
 
 The field is a grid of `CELL` m squares from x = `X_RANGE[0]` to `X_RANGE[1]` and |y| <=
-`HALF_WIDTH` (a robot that walks off it falls, and its trial is unstable). Each grid point's
-height is uniform in [0, `rough_height`]; the ground is flat (z = 0, the paper's floor) up to
-x = `FLAT_UNTIL`, under the standing robot, and reaches its full roughness over the next `RAMP` m.
-MuJoCo interpolates linearly between grid points (two triangles a cell). The heights are an array
-(`hfield_data`) of the MJX model, set per trial inside the program, so `rough_height` is an array
-field a sweep stacks; the grid's shape is static.
+`HALF_WIDTH`; there is no ground beyond it (a robot that walks off falls, and its trial is
+unstable once it is 1 m down). Each grid point's height is uniform in [0, `rough_height`]; the
+ground is flat (z = 0, the paper's floor) up to x = `FLAT_UNTIL`, under the standing robot, and
+reaches its full roughness over the next `RAMP` m. MuJoCo interpolates linearly between grid
+points (two triangles a cell). The heights are an array (`hfield_data`) of the MJX model, set per
+trial inside the program, so `rough_height` is an array field a sweep stacks; the grid's shape is
+static.
 """
 
 from __future__ import annotations

@@ -94,6 +94,10 @@ INVALID = {
                            st.text(max_size=3)),
     # without carpet_at, any carpet friction but the default is refused, not silently unused
     "carpet_friction": st.one_of(_bad_nonneg, st.floats(0, 5).filter(lambda v: v != 0.6)),
+    "terrain": _text_not_in(("flat", "rough")),
+    # on the default flat terrain, any bump height but the default is refused, not silently unused
+    "rough_height": st.one_of(_bad_nonneg, st.floats(0.1000001, 10),
+                              st.floats(0, 0.1).filter(lambda v: v != 0.02)),
     "trial_seconds": st.one_of(_bad_pos, st.floats(1e-9, 0.0024)),   # under one 5 ms time step
     "pitch": st.one_of(st.floats(0.4500001, 100), st.floats(-100, -0.4500001), st.just(math.inf)),
     "init_period": st.one_of(st.tuples(st.floats(1.3, 3.9), st.floats(0.1, 1.2)).filter(lambda t: t[0] > t[1]),
@@ -138,15 +142,17 @@ _input_tuples = st.lists(st.sampled_from(sorted(INPUTS)), min_size=1, max_size=6
        hidden=st.one_of(st.none(), st.integers(1, 16)),
        symmetry=st.sampled_from(["two_networks", "single", "shared_outputs"]),
        task=st.sampled_from(["walk", "stand"]), trials=st.integers(1, 8), seed=st.integers(0, 2**31 - 1),
-       rate=st.floats(0, 1), every=st.integers(0, 100), period=st.floats(0.1, 4.0))
+       rate=st.floats(0, 1), every=st.integers(0, 100), period=st.floats(0.1, 4.0),
+       rough=st.one_of(st.none(), st.floats(0, 0.1)))
 def test_random_valid_configs_are_accepted(population, elite, seconds, friction, pitch, strength,
                                            inputs, hidden, symmetry, task, trials, seed, rate,
-                                           every, period):
+                                           every, period, rough):
+    ground = {} if rough is None else {"terrain": "rough", "rough_height": rough}
     c = Config(population=population, elite_fraction=elite, trial_seconds=seconds,
                friction=friction, pitch=pitch, joint_strength=strength, inputs=inputs,
                hidden=hidden, symmetry=symmetry, task=task, trials=trials, seed=seed,
                mutation_rate=rate, checkpoint_every=every, init_period=(period, period),
-               period_bounds=(0.1, 4.0))
+               period_bounds=(0.1, 4.0), **ground)
     assert c.num_elites < c.population and c.steps >= 1
     assert c.genome_size == c.num_weights + 3 and c.num_weights > 0
     assert Config.from_dict(json.loads(json.dumps(c.to_dict()))) == c

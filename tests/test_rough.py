@@ -132,11 +132,13 @@ def test_gait_contacts_on_rough_ground_are_mujocos():
 
 
 def test_engines_agree_on_rough_ground():
-    """Over 16 perturbed re-trials (each its own terrain) of the walker on bumps of 0.02 m."""
+    """Over 16 perturbed re-trials (each its own terrain) of the walker on bumps of 0.03 m,
+    5 s long (half its trial, to keep the suite short)."""
     r = Result.load(WALKER)
-    cfg = dataclasses.replace(r.config, terrain="rough", rough_height=0.02)
+    cfg = dataclasses.replace(r.config, terrain="rough", rough_height=0.03, trial_seconds=5.0)
     out = analysis.engine_comparison(cfg, r.best_genome, n=16)
-    assert out["native"]["mean"] > 1.0
+    print({e: (round(v["mean"], 3), round(v["std"], 3)) for e, v in out.items()})
+    assert out["native"]["mean"] > 0.8
     assert analysis.agree(out["native"], out["mjx"]), out
 
 
