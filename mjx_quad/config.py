@@ -186,7 +186,8 @@ class Config:
 # Fields added after checkpoints were first written, with the value a checkpoint lacking them
 # implies, so that older runs still resume.
 ADDED_FIELDS = {"impl": "jax", "unroll_solver": None, "line_search": "zoom", "fused_newton": False,
-                "static_sums": False}
+                "static_sums": False, "carpet_at": None, "carpet_friction": CARPET_FRICTION,
+                "terrain": "flat", "rough_height": ROUGH_HEIGHT}
 
 # Fields that do not change what a run computes: a resumed run may set them differently.
 RESUME_FREE = ("checkpoint_every", "keep_checkpoints")

@@ -216,19 +216,19 @@ def _legs(m: mujoco.MjModel) -> _Legs:
                  shin_radius=m.geom_size[shins, 0], shin_half=m.geom_size[shins, 1])
 
 
-def _touching(legs: _Legs, geom_xpos, geom_zz, xp=np, ground=None):
-    """(4,) foot and (4,) shin contacts from geom positions and the z-z entries of their frames:
-    the sphere's / capsule's distance to the floor plane z = 0 is <= 0; with `ground` (rough
-    heights), the distance of the sphere's centre (the capsule's lowest end) from the plane of
-    the ground's triangle under it is at most the radius."""
+def _touching(legs: _Legs, geom_xpos, geom_axis, xp=np, ground=None):
+    """(4,) foot and (4,) shin contacts from geom positions and the z axes of their frames
+    (ngeom, 3): the sphere's / capsule's distance to the floor plane z = 0 is <= 0; with `ground`
+    (rough heights), the distance of the sphere's centre (of either end of the capsule's axis)
+    from the plane of the ground's triangle under it is at most the radius."""
     if ground is None:
         foot = geom_xpos[legs.feet, 2] - legs.foot_radius <= 0.0
-        shin_low = geom_xpos[legs.shins, 2] - xp.abs(geom_zz[legs.shins]) * legs.shin_half
+        shin_low = geom_xpos[legs.shins, 2] - xp.abs(geom_axis[legs.shins, 2]) * legs.shin_half
         return foot, shin_low - legs.shin_radius <= 0.0
-    f, sh = geom_xpos[legs.feet], geom_xpos[legs.shins]
-    foot = terrain.ground_distance(ground, f[:, 0], f[:, 1], f[:, 2], xp) <= legs.foot_radius
-    shin_low = sh[:, 2] - xp.abs(geom_zz[legs.shins]) * legs.shin_half
-    shin = terrain.ground_distance(ground, sh[:, 0], sh[:, 1], shin_low, xp) <= legs.shin_radius
+    dist = lambda p: terrain.ground_distance(ground, p[:, 0], p[:, 1], p[:, 2], xp)
+    foot = dist(geom_xpos[legs.feet]) <= legs.foot_radius
+    c, a = geom_xpos[legs.shins], geom_axis[legs.shins] * legs.shin_half[:, None]
+    shin = xp.minimum(dist(c + a), dist(c - a)) <= legs.shin_radius
     return foot, shin
 
 
@@ -280,7 +280,7 @@ def _native(cfg, genomes: np.ndarray, pert: rollout.Perturbation, phys: body.Phy
             mujoco.mj_step(m, d)
         if record:
             # geom_xpos after mj_step are the kinematics of the state before it
-            touch = [_touching(legs, d.geom_xpos, d.geom_xmat[:, 8], np, h)
+            touch = [_touching(legs, d.geom_xpos, d.geom_xmat[:, 2::3], np, h)
                      for d, h in zip(datas, grounds)]
             for n, v in (("qpos", qpos), ("qvel", qvel), ("osc", osc), ("inputs", x),
                          ("outputs", out), ("contacts", np.stack([f for f, _ in touch])),
@@ -317,7 +317,7 @@ def _mjx_trial(cfg, mx, phys, legs, record, d0, genome, pert_qpos, pert_qvel, fr
         if not record:
             return carry, None
         # d2's kinematics are those of the state d
-        foot, shin = _touching(legs, d2.geom_xpos, d2.geom_xmat[:, 2, 2], jnp, ground)
+        foot, shin = _touching(legs, d2.geom_xpos, d2.geom_xmat[:, :, 2], jnp, ground)
         return carry, {"qpos": d.qpos, "qvel": d.qvel, "osc": osc, "inputs": x, "outputs": out,
                        "contacts": foot, "shin_contacts": shin}
 

@@ -25,7 +25,8 @@ from mjx_quad.config import ROUGH_MAX
 
 CELL = 0.1                 # m between grid points
 X_RANGE = (-1.0, 13.0)     # m: the field's extent along x (the fastest walkers go 7 m in 20 s)
-HALF_WIDTH = 1.5           # m: and along y, either side of the start
+HALF_WIDTH = 4.0           # m: and along y, either side of the start (walkers veer: one
+                           # of the example walker's re-trials reached y = 2.9 m in 10 s)
 FLAT_UNTIL = 0.4           # m: flat ground under the standing robot (head at x = 0.255 m)
 RAMP = 0.4                 # m over which the bumps grow to their full height
 MAX_HEIGHT = ROUGH_MAX     # m: the height field's elevation scale, the largest rough_height

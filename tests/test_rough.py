@@ -48,7 +48,7 @@ def test_heights_are_the_seeds_scaled_and_flat_at_the_start():
     assert np.all(h2[:, x <= terrain.FLAT_UNTIL] == 0)
     full = h2[:, x >= terrain.FLAT_UNTIL + terrain.RAMP]
     assert 0 <= full.min() and full.max() <= 0.04 and 0.015 < full.mean() < 0.025
-    assert not np.array_equal(h1, np.asarray(terrain.heights(np.uint32(10), 0.01)))
+    assert len({np.asarray(terrain.heights(np.uint32(k), 0.01)).tobytes() for k in range(8)}) == 8
 
 
 def test_ground_height_is_mujocos_height_field():
@@ -86,6 +86,8 @@ def test_each_trial_gets_its_own_terrain():
     p = rollout.sample_perturbation(key, 6, 0.1, 0.2, 0.3)
     ka, kv, kf = jax.random.split(key, 3)
     np.testing.assert_array_equal(np.asarray(p.qpos), np.asarray(0.1 * jax.random.normal(ka, (6, 8))))
+    np.testing.assert_array_equal(np.asarray(p.terrain), np.asarray(jax.random.bits(
+        jax.random.fold_in(key, rollout.TERRAIN_STREAM), (6,), jnp.uint32)))
     assert len(set(np.asarray(p.terrain).tolist())) == 6
 
 
@@ -110,8 +112,9 @@ def test_walker_on_rough_ground_native():
 
 
 def test_gait_contacts_on_rough_ground_are_mujocos():
-    """The recorded foot contacts on rough ground (the foot's distance from the plane of the
-    ground's triangle under it) are MuJoCo's own foot-ground contacts at nearly every step."""
+    """The recorded foot and shin contacts on rough ground (their distance from the plane of
+    the ground's triangle under them) are MuJoCo's own contacts with the ground at nearly every
+    step."""
     r = Result.load(WALKER)
     cfg = dataclasses.replace(r.config, terrain="rough", rough_height=0.03)
     traj = replay.replay(cfg, r.best_genome, perturb=replay.single_perturbation(terrain=3))
@@ -119,27 +122,57 @@ def test_gait_contacts_on_rough_ground_are_mujocos():
     m = body.configure(body.load_mj_model(terrain="rough"), cfg)
     m.hfield_data[:] = np.asarray(terrain.hfield_data(traj.ground))
     d = mujoco.MjData(m)
-    feet = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, f) for f in body.FEET]
-    theirs = np.zeros_like(traj.contacts)
+    gid = lambda n: mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, n)
+    feet, shins = [gid(f) for f in body.FEET], [gid(f"{leg}_shin") for leg in body.LEGS]
+    theirs = {"feet": np.zeros_like(traj.contacts), "shins": np.zeros_like(traj.contacts)}
     for i, q in enumerate(traj.qpos):
         d.qpos[:] = q
         mujoco.mj_forward(m, d)
         for c in d.contact[:d.ncon]:
-            for k, f in enumerate(feet):
-                if f in (c.geom1, c.geom2) and c.dist <= 0:
-                    theirs[i, k] = True
-    assert (traj.contacts == theirs).mean() > 0.97
+            for name, geoms in (("feet", feet), ("shins", shins)):
+                for k, g in enumerate(geoms):
+                    if g in (c.geom1, c.geom2) and c.dist <= 0:
+                        theirs[name][i, k] = True
+    assert theirs["shins"].mean() > 0.02                  # it does kneel on the bumps
+    assert (traj.contacts == theirs["feet"]).mean(0).min() > 0.97
+    assert (traj.shin_contacts == theirs["shins"]).mean(0).min() > 0.95
+
+
+def _seeded(n):
+    """n unperturbed trials, each on the terrain of seed 1 .. n."""
+    p = jax.device_get(rollout.no_perturbation(n))
+    return dataclasses.replace(p, terrain=np.arange(1, n + 1, dtype=np.uint32))
 
 
 def test_engines_agree_on_rough_ground():
     """Over 16 perturbed re-trials (each its own terrain) of the walker on bumps of 0.03 m,
-    5 s long (half its trial, to keep the suite short)."""
+    5 s long (half its trial, to keep the suite short); on both engines each trial's physics
+    runs on its own seed's terrain (the same start, four terrains: four distances), in order."""
     r = Result.load(WALKER)
     cfg = dataclasses.replace(r.config, terrain="rough", rough_height=0.03, trial_seconds=5.0)
     out = analysis.engine_comparison(cfg, r.best_genome, n=16)
-    print({e: (round(v["mean"], 3), round(v["std"], 3)) for e, v in out.items()})
     assert out["native"]["mean"] > 0.8
     assert analysis.agree(out["native"], out["mjx"]), out
+    four = _seeded(4)
+    d = {e: replay.distances(cfg, r.best_genome, four, engine=e)[0] for e in replay.ENGINES}
+    for e, v in d.items():
+        assert np.ptp(v) > 0.02, (e, v)
+    last = jax.tree.map(lambda a: a[3:], four)         # trial 4 alone: on its own terrain still
+    assert replay.distances(cfg, r.best_genome, last)[0][0] == d["native"][3]
+
+
+def test_evolves_program_runs_each_trial_on_its_own_terrain():
+    """`rollout.simulate` (what `evolve` scores with): the same start on four terrains, four
+    distances; the same trial on its own, the same distance."""
+    r = Result.load(WALKER)
+    cfg = dataclasses.replace(r.config, terrain="rough", rough_height=0.05, trial_seconds=3.0)
+    mx, phys = evolution._default_model(cfg), body.physics_from_config(cfg)
+    run = jax.jit(lambda g, p: rollout.simulate(cfg, mx, phys, g, p).distance)
+    g = jnp.broadcast_to(jnp.asarray(r.best_genome), (4, cfg.genome_size))
+    d = np.asarray(run(g, _seeded(4)))
+    assert np.ptp(d) > 0.02, d
+    np.testing.assert_allclose(np.asarray(run(g, jax.tree.map(lambda a: a[::-1], _seeded(4)))),
+                               d[::-1], atol=1e-5)
 
 
 def test_rough_experiment(tmp_path):
