@@ -81,7 +81,7 @@ def test_notebook_runs_on_a_tiny_result(saved):
            "MJX_QUAD_COMPARE": "native"}      # the kernel would compile MJX anew
     text, images = run_notebook("analysis.ipynb", env, saved)
     assert "gait" in text and "period x 2.000" in text
-    assert images == 8      # seven pictures and the engine comparison
+    assert images == 9      # eight pictures and the engine comparison
 
 
 @pytest.mark.parametrize("symmetry,rear_hip", [("shared_outputs", 2), ("single", 4)])

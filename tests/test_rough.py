@@ -145,20 +145,21 @@ def _seeded(n):
 
 
 def test_engines_agree_on_rough_ground():
-    """Over 16 perturbed re-trials (each its own terrain) of the walker on bumps of 0.03 m,
+    """Over 12 perturbed re-trials (each its own terrain) of the walker on bumps of 0.03 m,
     5 s long (half its trial, to keep the suite short); on both engines each trial's physics
-    runs on its own seed's terrain (the same start, four terrains: four distances), in order."""
+    runs on its own seed's terrain (the same start, four terrains: four distances), in order.
+    All 16 trials make one MJX batch (`replay.MJX_BATCH`)."""
     r = Result.load(WALKER)
     cfg = dataclasses.replace(r.config, terrain="rough", rough_height=0.03, trial_seconds=5.0)
-    out = analysis.engine_comparison(cfg, r.best_genome, n=16)
+    pert = jax.tree.map(lambda a, b: np.concatenate([a, b]), _retrials(12), _seeded(4))
+    d = {e: replay.distances(cfg, r.best_genome, pert, engine=e)[0] for e in replay.ENGINES}
+    out = {e: analysis.summarize(v[:12]) for e, v in d.items()}
     assert out["native"]["mean"] > 0.8
     assert analysis.agree(out["native"], out["mjx"]), out
-    four = _seeded(4)
-    d = {e: replay.distances(cfg, r.best_genome, four, engine=e)[0] for e in replay.ENGINES}
     for e, v in d.items():
-        assert np.ptp(v) > 0.02, (e, v)
-    last = jax.tree.map(lambda a: a[3:], four)         # trial 4 alone: on its own terrain still
-    assert replay.distances(cfg, r.best_genome, last)[0][0] == d["native"][3]
+        assert np.ptp(v[12:]) > 0.02, (e, v[12:])
+    last = jax.tree.map(lambda a: a[15:], pert)         # trial 16 alone: on its own terrain still
+    assert replay.distances(cfg, r.best_genome, last)[0][0] == d["native"][15]
 
 
 def test_evolves_program_runs_each_trial_on_its_own_terrain():
