@@ -24,7 +24,8 @@ import numpy as np
 from mjx_quad.config import ROUGH_MAX
 
 CELL = 0.1                 # m between grid points
-X_RANGE = (-1.0, 13.0)     # m: the field's extent along x (the fastest walkers go 7 m in 20 s)
+X_RANGE = (-1.0, 13.0)     # m: the field's extent along x (the example walker, 3.4 m in
+                           # 10 s, would go 6.8 m in a 20 s trial)
 HALF_WIDTH = 4.0           # m: and along y, either side of the start (walkers veer: one
                            # of the example walker's re-trials reached y = 2.9 m in 10 s)
 FLAT_UNTIL = 0.4           # m: flat ground under the standing robot (head at x = 0.255 m)
