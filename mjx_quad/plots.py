@@ -95,14 +95,20 @@ def lag_stats(traj, symmetry: str, leg: int = 0) -> dict[str, float]:
     return {"output_lag_s": delay(out), "hip_reversal_lag_s": delay(vel)}
 
 
-def period_experiment(factors, distances, path=None):
-    """Distance against the scale of the period gene (mean and spread over re-trials)."""
+def _experiment(x, distances, color, label):
+    """A figure of distance (len(x), n re-trials) against an experiment's variable: the
+    min..max band over the re-trials and their mean."""
     d = np.asarray(distances)
     fig, ax = plt.subplots(figsize=(6, 3.8))
-    mean = d.mean(axis=1)
-    ax.fill_between(factors, d.min(axis=1), d.max(axis=1), color="tab:blue", alpha=0.2,
+    ax.fill_between(x, d.min(axis=1), d.max(axis=1), color=color, alpha=0.2,
                     label="min..max over re-trials")
-    ax.plot(factors, mean, "o-", color="tab:blue", label="mean")
+    ax.plot(x, d.mean(axis=1), "o-", color=color, label=label)
+    return fig, ax
+
+
+def period_experiment(factors, distances, path=None):
+    """Distance against the scale of the period gene (mean and spread over re-trials)."""
+    fig, ax = _experiment(factors, distances, "tab:blue", "mean")
     ax.axvline(1.0, color="grey", ls=":")
     ax.axhline(0.0, color="black", lw=0.5)
     ax.set_xscale("log", base=2)
@@ -117,11 +123,7 @@ def period_experiment(factors, distances, path=None):
 def carpet_experiment(frictions, distances, at, floor_friction, own=None, path=None):
     """Distance against the friction of a carpet from x = `at` on (mean and spread over
     re-trials), with the walker's distance on its own floor and the carpet's start marked."""
-    d = np.asarray(distances)
-    fig, ax = plt.subplots(figsize=(6, 3.8))
-    ax.fill_between(frictions, d.min(axis=1), d.max(axis=1), color="tab:brown", alpha=0.2,
-                    label="min..max over re-trials")
-    ax.plot(frictions, d.mean(axis=1), "o-", color="tab:brown", label="mean, carpet")
+    fig, ax = _experiment(frictions, distances, "tab:brown", "mean, carpet")
     if own is not None:
         ax.axhline(float(np.mean(own)), color="tab:blue", ls="--",
                    label=f"mean, no carpet (floor {floor_friction:g})")
@@ -141,11 +143,7 @@ def carpet_experiment(frictions, distances, at, floor_friction, own=None, path=N
 def rough_experiment(heights, distances, flat=None, evolved_on=None, path=None):
     """Distance against the bump height of rough ground (mean and spread over re-trials), with
     the walker's distance on the flat floor and the height it evolved on, if any, marked."""
-    d = np.asarray(distances)
-    fig, ax = plt.subplots(figsize=(6, 3.8))
-    ax.fill_between(heights, d.min(axis=1), d.max(axis=1), color="tab:olive", alpha=0.2,
-                    label="min..max over re-trials")
-    ax.plot(heights, d.mean(axis=1), "o-", color="tab:olive", label="mean, rough ground")
+    fig, ax = _experiment(heights, distances, "tab:olive", "mean, rough ground")
     if flat is not None:
         ax.axhline(float(np.mean(flat)), color="tab:blue", ls="--", label="mean, flat floor")
     if evolved_on is not None:
