@@ -1,7 +1,7 @@
 """Experiments on an evolved genome and the `analyze` report of a result directory (paper:
 "Evolution of Walking": the period experiment and the founder effect; "Future Work": a walker
-meeting a change of terrain, floor then carpet, and rough ground; README "Determinism": a walker is judged by its
-distance over perturbed re-trials, never by one trajectory).
+meeting a change of terrain, floor then carpet, and rough ground; README "Determinism": a walker
+is judged by its distance over perturbed re-trials, never by one trajectory).
 
 Engines are compared over the *same* perturbed re-trials: their means agree when
 |mean_a - mean_b| <= 3 * sqrt(s_a^2 / n + s_b^2 / n) (`agree`), the three-standard-error bound of

@@ -59,7 +59,7 @@ def frames(qpos: np.ndarray, every: int = 8, width: int = 320, height: int = 240
     if physics is not None:
         m = body.apply_physics_native(m, physics)
     if ground is not None:   # before the renderer is made: it uploads the height field then
-        m.hfield_data[:] = np.asarray(terrain.hfield_data(ground))
+        terrain.lay(m, ground)
     d = mujoco.MjData(m)
     r = _renderer(m, width, height)
     out = []

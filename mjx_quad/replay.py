@@ -246,7 +246,7 @@ def _native(cfg, genomes: np.ndarray, pert: rollout.Perturbation, phys: body.Phy
     if cfg.terrain == "rough":
         grounds = [_ground(t, phys.rough_height) for t in pert.terrain]
         for m, h in zip(models, grounds):
-            m.hfield_data[:] = np.asarray(terrain.hfield_data(h))
+            terrain.lay(m, h)
     carpet_geoms = body.pair_robot_geoms(base)
     # each trial's (floor, carpet) friction, both scaled by its friction scale
     mus = [(float(m.pair_friction[0, 0]), float(phys.carpet_friction) * float(s))

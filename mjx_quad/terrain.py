@@ -81,6 +81,12 @@ def on_rough_ground(m, seed, rough_height):
     return m.replace(hfield_data=hfield_data(heights(seed, rough_height)).astype(m.hfield_data.dtype))
 
 
+def lay(m: mujoco.MjModel, h) -> None:
+    """Lay heights `h` (m) on a native model with the height field (`add_to`), in place: for the
+    C engine and the renderer (which uploads the field when it is made, so lay them first)."""
+    m.hfield_data[:] = np.asarray(hfield_data(h))
+
+
 def _triangle(h, x, y, xp):
     """The ground's height under points (x, y) on heights `h` (NROW, NCOL), and its slopes
     (dh/dx, dh/dy) there, on MuJoCo's two triangles a cell (the diagonal runs from grid point

@@ -59,7 +59,7 @@ def test_ground_height_is_mujocos_height_field():
     assert sorted(mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_GEOM, g)
                   for g in body.pair_robot_geoms(m)) == sorted(body.CONTACT_GEOMS)
     h = np.asarray(terrain.heights(np.uint32(7), 0.05))
-    m.hfield_data[:] = np.asarray(terrain.hfield_data(h))
+    terrain.lay(m, h)
     d = mujoco.MjData(m)
     mujoco.mj_forward(m, d)
     rng = np.random.default_rng(0)
@@ -120,7 +120,7 @@ def test_gait_contacts_on_rough_ground_are_mujocos():
     traj = replay.replay(cfg, r.best_genome, perturb=replay.single_perturbation(terrain=3))
     assert traj.distance > 0.5 and 0.1 < traj.contacts.mean() < 0.9
     m = body.configure(body.load_mj_model(terrain="rough"), cfg)
-    m.hfield_data[:] = np.asarray(terrain.hfield_data(traj.ground))
+    terrain.lay(m, traj.ground)
     d = mujoco.MjData(m)
     gid = lambda n: mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, n)
     feet, shins = [gid(f) for f in body.FEET], [gid(f"{leg}_shin") for leg in body.LEGS]
