@@ -103,8 +103,10 @@ def _reach(qpos):
 
 @pytest.mark.parametrize("engine", replay.ENGINES)
 def test_walker_meets_the_carpet_where_it_lies(engine):
-    """The evolved walker's trajectory is the flat floor's, bit for bit, until a geom that pairs
-    with the floor reaches x = 1 m; a sticky carpet from there stops it short."""
+    """The evolved walker's trajectory is the flat floor's until a geom that pairs with the floor
+    reaches x = 1 m (bit for bit on the C engine; on MJX the carpet's test is another program,
+    whose float32 rounding XLA may fuse otherwise on some CPUs: 2e-5 apart on an AMD EPYC); a
+    sticky carpet from there stops it short."""
     r = Result.load(WALKER)
     flat = replay.replay(r.config, r.best_genome, engine)
     cfg = dataclasses.replace(r.config, carpet_at=1.0, carpet_friction=1.5)
@@ -112,7 +114,10 @@ def test_walker_meets_the_carpet_where_it_lies(engine):
     first = int(np.argmax(_reach(flat.qpos) >= 1.0))   # the first state with a geom on the carpet
     assert 0 < first < len(flat.qpos) - 100
     # step `first + 1` is the first to read that state's kinematics: its result is state first+2
-    np.testing.assert_array_equal(rug.qpos[:first + 2], flat.qpos[:first + 2])
+    if engine == "native":
+        np.testing.assert_array_equal(rug.qpos[:first + 2], flat.qpos[:first + 2])
+    else:
+        np.testing.assert_allclose(rug.qpos[:first + 2], flat.qpos[:first + 2], rtol=0, atol=1e-3)
     assert not np.array_equal(rug.qpos[-1], flat.qpos[-1])
     assert rug.distance < 0.8 * flat.distance
 
