@@ -1,7 +1,9 @@
 """Experiments on an evolved genome and the `analyze` report of a result directory (paper:
 "Evolution of Walking": the period experiment and the founder effect; "Future Work": a walker
-meeting a change of terrain, floor then carpet, and rough ground; README "Determinism": a walker
-is judged by its distance over perturbed re-trials, never by one trajectory).
+meeting a change of terrain, floor then carpet, rough ground, and turning on command; README
+"Determinism": a walker is judged by its distance over perturbed re-trials, never by one
+trajectory). A "distance" is the task's progress (`rollout.Outcome.distance`): metres forward,
+or for a turner the radians turned as commanded, alternately left and right over re-trials.
 
 Engines are compared over the *same* perturbed re-trials: their means agree when
 |mean_a - mean_b| <= 3 * sqrt(s_a^2 / n + s_b^2 / n) (`agree`), the three-standard-error bound of
@@ -114,8 +116,8 @@ def carpet_experiment(cfg, genome, frictions=CARPET_FRICTIONS, at: float | None 
     floor = dataclasses.replace(cfg, carpet_at=None, carpet_friction=CARPET_FRICTION)
     own = replay.distances(floor, g, pert, engine=engine)[0]
     if at is None:
-        at = cfg.carpet_at if cfg.carpet_at is not None else max(CARPET_MIN_AT,
-                                                                   0.5 * float(own.mean()))
+        half = 0.5 * float(own.mean()) if cfg.task != "turn" else 0.0   # radians are no guide
+        at = cfg.carpet_at if cfg.carpet_at is not None else max(CARPET_MIN_AT, half)
     out = [replay.distances(dataclasses.replace(cfg, carpet_at=float(at), carpet_friction=mu),
                             g, pert, engine=engine)[0] for mu in map(float, frictions)]
     return float(at), own, np.array(out)
@@ -162,37 +164,57 @@ def analyze(result, out_dir: str | os.PathLike, engine: str = "native",
     (out / "summary.json").unlink(missing_ok=True)
     say = log or (lambda _: None)
     traj = replay.replay(cfg, genome, engine=engine)
-    say(f"replayed the best genome on {engine}: {traj.distance:+.3f} m")
+    unit = traj.unit
+    say(f"replayed the best genome on {engine}: {traj.distance:+.3f} {unit}")
+    turns = None
+    if cfg.task == "turn":
+        right = replay.replay(cfg, genome, engine=engine,
+                              perturb=replay.single_perturbation(steer=-1.0))
+        plots.turn_paths({"asked left (+1)": traj, "asked right (-1)": right},
+                         out / "turn_paths.png")
+        turns = {"left_rad": traj.turn, "right_rad": right.turn,
+                 "left_xy_m": traj.final_qpos[:2].tolist(),
+                 "right_xy_m": right.final_qpos[:2].tolist()}
+        say(f"asked left it turned {np.degrees(traj.turn):+.0f} deg, asked right "
+            f"{np.degrees(right.turn):+.0f} deg")
     plots.footfall(traj, out / "footfall.png")
     plots.neural_traces(traj, cfg, out / "neural_traces.png")
     lags = {name: plots.lag_stats(traj, cfg.symmetry, leg)
             for name, leg in (("front_left", 0), ("rear_left", 2))}
     frag = fragility(cfg, genome, engine, n=2 * n)
     plots.fragility({k: v["distances"] for k, v in frag.items()}, out / "fragility.png",
-                    recorded=_recorded_distance(result))
-    say("fragility: " + "; ".join(f"{k}: {v['mean']:+.3f} +- {v['std']:.3f} m"
+                    recorded=_recorded_distance(result), unit=unit)
+    say("fragility: " + "; ".join(f"{k}: {v['mean']:+.3f} +- {v['std']:.3f} {unit}"
                                   for k, v in frag.items()))
+    if turns is not None:   # the first group's re-trials alternate the commands, left first
+        d = np.asarray(next(iter(frag.values()))["distances"])
+        turns.update(retrials_left_rad=float(d[0::2].mean()),
+                     retrials_right_rad=float(d[1::2].mean()))
+        say(f"re-trials turned as asked: left {turns['retrials_left_rad']:+.2f} rad, right "
+            f"{turns['retrials_right_rad']:+.2f} rad (means of {len(d[0::2])} and {len(d[1::2])})")
     periods = period_experiment(cfg, genome, engine=engine, n=period_n)
-    plots.period_experiment(PERIOD_FACTORS, periods, out / "period_experiment.png")
+    plots.period_experiment(PERIOD_FACTORS, periods, out / "period_experiment.png", unit=unit)
     at, own, carpet = carpet_experiment(cfg, genome, engine=engine, n=period_n)
     plots.carpet_experiment(CARPET_FRICTIONS, carpet, at, cfg.friction, own,
-                            out / "carpet_experiment.png")
+                            out / "carpet_experiment.png", unit=unit)
     say(f"carpet from x = {at:.2f} m: " + ", ".join(
-        f"{mu:g}: {d:+.2f} m" for mu, d in zip(CARPET_FRICTIONS, carpet.mean(1))))
+        f"{mu:g}: {d:+.2f} {unit}" for mu, d in zip(CARPET_FRICTIONS, carpet.mean(1))))
     flat, rough = rough_experiment(cfg, genome, engine=engine, n=period_n)
     plots.rough_experiment(ROUGH_HEIGHTS, rough, flat, cfg.rough_height if cfg.terrain == "rough"
-                           else None, out / "rough_experiment.png")
-    say("rough ground: " + ", ".join(f"{h:g} m: {d:+.2f} m"
+                           else None, out / "rough_experiment.png", unit=unit)
+    say("rough ground: " + ", ".join(f"{h:g} m: {d:+.2f} {unit}"
                                      for h, d in zip(ROUGH_HEIGHTS, rough.mean(1))))
     plots.gene_drift(result.history["best_genome"], out / "gene_drift.png")
     plots.fitness(result.history, out / "fitness.png")
     engines = engine_comparison(cfg, genome, n=n, engines=tuple(compare)) if compare else {}
     if engines:
-        plots.engines({k: v["distances"] for k, v in engines.items()}, out / "engines.png")
-        say("engines: " + "; ".join(f"{k} {v['mean']:+.3f} +- {v['std']:.3f} m"
+        plots.engines({k: v["distances"] for k, v in engines.items()}, out / "engines.png",
+                      unit=unit)
+        say("engines: " + "; ".join(f"{k} {v['mean']:+.3f} +- {v['std']:.3f} {unit}"
                                     for k, v in engines.items()))
     summary = {
-        "engine": engine, "distance": traj.distance, "speed": traj.speed,
+        "engine": engine, "task": cfg.task, "unit": unit, "distance": traj.distance,
+        "speed": traj.speed, "turn": turns,
         "unstable": traj.unstable, "gait": gait_of(traj), "lags": lags,
         "best_fitness": result.best_fitness, "recorded_distance": _recorded_distance(result),
         "best_generation": result.best_generation,
@@ -236,7 +258,7 @@ def circular_std(x) -> float:
 
 
 def _recorded_distance(result) -> float | None:
-    if result.config.task != "walk":
+    if result.config.task == "stand":
         return None
     return float(result.history["best_distance"][result.best_generation]) \
         if 0 <= result.best_generation < len(result.history["best_distance"]) else None

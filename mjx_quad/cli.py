@@ -168,7 +168,8 @@ def _evolve(args) -> int:
     first = ("no chunk left to run" if t["first_chunk_s"] is None
              else f"first chunk {t['first_chunk_s']:.1f} s with its compile")
     age = _process_age_s()
-    print(f"wrote {out}  (best distance {result.history['best_distance'].max():.3f} m, "
+    print(f"wrote {out}  (best distance {result.history['best_distance'].max():.3f} "
+          f"{result.config.unit}, "
           f"{t['wall_s']:.0f} s: {first}, checkpoints {t['checkpoint_s']:.1f} s, "
           f"re-trials {t['retrial_s']:.1f} s"
           + ("" if age is None else f"; {age:.0f} s since the process started, imports and all")
@@ -195,7 +196,7 @@ def _show(args) -> int:
     print(f"{args.result}: {c.task}, {c.population} x {len(r.history['best'])} generations, "
           f"inputs {c.inputs} ({c.num_weights} weights)")
     print(f"best fitness {r.best_fitness:.4f} (generation {r.best_generation}); re-trials: "
-          f"{r.fragility['mean']:.3f} +- {r.fragility['std']:.3f} m")
+          f"{r.fragility['mean']:.3f} +- {r.fragility['std']:.3f} {c.unit}")
     print(world(c))
     return 0
 
@@ -280,8 +281,9 @@ def _analyze(args) -> int:
     compare = tuple(e for e in args.compare.split(",") if e)
     s = analyze(r, out, engine=args.engine, compare=compare, n=args.retrials,
                 log=lambda line: print(line, flush=True))
-    print(f"{args.result}: distance {s['distance']:+.3f} m on {s['engine']} "
-          f"({s['speed']:+.3f} m/s), gait {s['gait']['feet']} (feet; {s['gait']['legs']} counting "
+    u = s["unit"]
+    print(f"{args.result}: distance {s['distance']:+.3f} {u} on {s['engine']} "
+          f"({s['speed']:+.3f} {u}/s), gait {s['gait']['feet']} (feet; {s['gait']['legs']} counting "
           f"shins), fitness {s['best_fitness']:.4f} (generation {s['best_generation']})")
     print(f"wrote pictures and summary.json to {out}")
     return 0

@@ -15,7 +15,7 @@ from typing import Any
 
 from mjx_quad import inputs as inputs_lib
 
-TASKS = ("walk", "stand")
+TASKS = ("walk", "stand", "turn")
 SYMMETRIES = ("two_networks", "single", "shared_outputs")
 IMPLS = ("jax", "warp")
 LINE_SEARCHES = ("zoom", "exact")
@@ -55,7 +55,9 @@ class Config:
     init_period: tuple[float, float] = (0.4, 1.2)   # seconds, uniform
     period_bounds: tuple[float, float] = (0.1, 4.0)  # mutation keeps the period inside
     # trial
-    task: str = "walk"
+    task: str = "walk"                   # "walk", "stand" or "turn": walk and turn as the
+                                         # trial's command asks (+1 left, -1 right; alternate
+                                         # trials), scored on the heading (future work)
     trial_seconds: float = 10.0
     trials: int = 1                      # perturbed trials a genome; fitness is their mean
     perturb_angle: float = 0.0           # std of initial joint-angle noise (rad)
@@ -153,6 +155,11 @@ class Config:
         return int(round(self.trial_seconds / TIMESTEP))
 
     @property
+    def unit(self) -> str:
+        """The unit of the task's progress (`rollout.Outcome.distance`): m, or rad turned."""
+        return "rad" if self.task == "turn" else "m"
+
+    @property
     def rescore_elites(self) -> bool:
         """Elites are re-scored on fresh perturbations when trials are perturbed; otherwise their
         deterministic score is carried forward (never re-scored at a new batch position)."""
@@ -208,6 +215,12 @@ PRESETS: dict[str, dict[str, Any]] = {
     "full": {"inputs": "full"},
     # Standing from a folded pose with the two-network design.
     "stand": {"task": "stand", "trial_seconds": 5.0},
+    # Turning on command (the paper's future work): the minimal network with the "steer" input,
+    # each genome tried once asked to turn left and once right, from perturbed poses as in walk.
+    "turn": {"task": "turn", "trials": 2, "inputs": ("bias", "oscillator", "hip_pos", "knee_pos",
+                                                     "hip_vel", "knee_vel", "steer"),
+             "perturb_angle": 0.02, "perturb_velocity": 0.05, "mutation_scale": 0.4,
+             "mutation_rate": 0.4},
     # A CPU demo that finishes in a few minutes on two cores.
     "demo": {"generations": 50},
 }
@@ -288,6 +301,9 @@ def _validate(c: Config) -> None:
         _fail("init_period", c.init_period, f"a range inside period_bounds={c.period_bounds}")
     if c.task not in TASKS:
         _fail("task", c.task, f"one of {TASKS}")
+    if c.task == "turn" and c.trials % 2:
+        _fail("trials", c.trials, "an even number with task='turn' (each genome is tried on "
+              "as many left as right commands)")
     if c.impl not in IMPLS:
         _fail("impl", c.impl, f"one of {IMPLS}")
     if c.line_search is not None and c.line_search not in LINE_SEARCHES:
@@ -314,3 +330,6 @@ def _validate(c: Config) -> None:
         inputs_lib.resolve(c.inputs)
     except ValueError as e:
         _fail("inputs", c.inputs, str(e))
+    if c.task == "turn" and "steer" not in c.input_names:
+        _fail("inputs", c.inputs, "a set that includes 'steer' with task='turn' (without the "
+              "command a network cannot tell a left turn from a right one)")

@@ -186,7 +186,8 @@ def chunk_length(cfg: Config) -> int:
 
 def progress_line(cfg: Config, gen: int, m: dict, steps_per_s: float) -> str:
     dist = float(m["best_distance"][-1])
-    return (f"gen {gen:4d}/{cfg.generations}  best {float(m['best'][-1]):8.4f} ({dist:+.3f} m)  "
+    return (f"gen {gen:4d}/{cfg.generations}  best {float(m['best'][-1]):8.4f} "
+            f"({dist:+.3f} {cfg.unit})  "
             f"mean {float(m['mean'][-1]):8.4f}  best-so-far {float(m['best_so_far'][-1]):8.4f}  "
             f"unstable {int(m['unstable'][-1])}  {steps_per_s:,.0f} robot-steps/s")
 
@@ -259,7 +260,8 @@ def evolve(cfg: Config, *, progress: Callable[[str], None] | None = print, mj_mo
     fragility = retrial(cfg, np.asarray(state.best_genome), mx=retrial_mx)
     retrial_s = time.perf_counter() - t_retrial
     if progress is not None:
-        progress(fragility_line(float(state.best_fitness), int(state.best_generation), fragility))
+        progress(fragility_line(float(state.best_fitness), int(state.best_generation), fragility,
+                                cfg.unit))
     for line in instability_warnings(cfg, history, int(state.best_generation)):
         report(line)
     timing = {"wall_s": time.perf_counter() - t_start, "first_chunk_s": compile_s,
@@ -346,12 +348,15 @@ def _restore(cfg: Config, resume, store, model: str, report, info
 
 
 def identical_trials_warning(cfg: Config) -> str | None:
-    """A warning when `cfg.trials > 1` trials a genome would all be the same trial (nothing
-    perturbed): the run costs that many times the compute for the score of one."""
-    if cfg.trials > 1 and not cfg.perturbed:
+    """A warning when a genome's `cfg.trials` trials would repeat one another (nothing perturbed;
+    a turn task's trials alternate two commands): the run costs that many times the compute for
+    the score of one (of two)."""
+    kinds = 2 if cfg.task == "turn" else 1
+    if cfg.trials > kinds and not cfg.perturbed:
+        what = "the same trial" if kinds == 1 else "each command's trial"
         return (f"warning: trials={cfg.trials} with no perturbation (perturb_angle, "
-                "perturb_velocity and perturb_friction all 0) runs the same trial "
-                f"{cfg.trials} times; set a perturbation, or trials=1")
+                f"perturb_velocity and perturb_friction all 0) runs {what} "
+                f"{cfg.trials // kinds} times; set a perturbation, or trials={kinds}")
     return None
 
 
@@ -371,15 +376,16 @@ def instability_warnings(cfg: Config, history: dict, best_generation: int) -> li
     return out
 
 
-def fragility_line(best_fitness: float, best_generation: int, f: dict) -> str:
+def fragility_line(best_fitness: float, best_generation: int, f: dict,
+                   unit: str = "m") -> str:
     if best_generation < 0:
         return "no stable genome was scored in this run"
     line = (f"best fitness {best_fitness:.4f} (generation {best_generation}); "
             f"{len(f['distances'])} perturbed re-trials: distance {f['mean']:.3f} +- "
-            f"{f['std']:.3f} m (min {f['min']:.3f}, max {f['max']:.3f})")
-    if f.get("unstable"):   # a blown-up re-trial scores 0 m: say so, or it reads as standing
+            f"{f['std']:.3f} {unit} (min {f['min']:.3f}, max {f['max']:.3f})")
+    if f.get("unstable"):   # a blown-up re-trial scores 0: say so, or it reads as standing
         line += (f"; warning: {f['unstable']} of {len(f['distances'])} re-trials became "
-                 "unstable and count as 0 m")
+                 f"unstable and count as 0 {unit}")
     return line
 
 

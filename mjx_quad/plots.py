@@ -95,6 +95,11 @@ def lag_stats(traj, symmetry: str, leg: int = 0) -> dict[str, float]:
     return {"output_lag_s": delay(out), "hip_reversal_lag_s": delay(vel)}
 
 
+def progress_label(unit: str = "m") -> str:
+    """The axis label of a task's progress: metres walked forward, or radians turned as asked."""
+    return "forward distance (m)" if unit == "m" else f"turned as commanded ({unit})"
+
+
 def _experiment(x, distances, color, label):
     """A figure of distance (len(x), n re-trials) against an experiment's variable: the
     min..max band over the re-trials and their mean."""
@@ -106,7 +111,7 @@ def _experiment(x, distances, color, label):
     return fig, ax
 
 
-def period_experiment(factors, distances, path=None):
+def period_experiment(factors, distances, path=None, unit="m"):
     """Distance against the scale of the period gene (mean and spread over re-trials)."""
     fig, ax = _experiment(factors, distances, "tab:blue", "mean")
     ax.axvline(1.0, color="grey", ls=":")
@@ -114,33 +119,34 @@ def period_experiment(factors, distances, path=None):
     ax.set_xscale("log", base=2)
     ax.set_xticks(factors, [f"{f:g}" for f in np.round(factors, 2)])
     ax.set_xlabel("period gene x factor")
-    ax.set_ylabel("forward distance (m)")
+    ax.set_ylabel(progress_label(unit))
     ax.set_title("oscillator-period perturbation")
     ax.legend(fontsize=8)
     return _save(fig, path)
 
 
-def carpet_experiment(frictions, distances, at, floor_friction, own=None, path=None):
+def carpet_experiment(frictions, distances, at, floor_friction, own=None, path=None, unit="m"):
     """Distance against the friction of a carpet from x = `at` on (mean and spread over
     re-trials), with the walker's distance on its own floor and the carpet's start marked."""
     fig, ax = _experiment(frictions, distances, "tab:brown", "mean, carpet")
     if own is not None:
         ax.axhline(float(np.mean(own)), color="tab:blue", ls="--",
                    label=f"mean, no carpet (floor {floor_friction:g})")
-    ax.axhline(at, color="grey", ls=":", label=f"carpet starts ({at:.2f} m)")
+    if unit == "m":   # the carpet's start as a distance walked
+        ax.axhline(at, color="grey", ls=":", label=f"carpet starts ({at:.2f} m)")
     if floor_friction > 0:                      # the axis is logarithmic
         ax.axvline(floor_friction, color="tab:blue", ls=":", lw=0.8)
     ax.set_xscale("log")
     ax.set_xticks(frictions, [f"{f:g}" for f in frictions])
     ax.minorticks_off()
     ax.set_xlabel("carpet friction coefficient")
-    ax.set_ylabel("forward distance (m)")
+    ax.set_ylabel(progress_label(unit))
     ax.set_title("floor, then carpet: a change of terrain")
     ax.legend(fontsize=8)
     return _save(fig, path)
 
 
-def rough_experiment(heights, distances, flat=None, evolved_on=None, path=None):
+def rough_experiment(heights, distances, flat=None, evolved_on=None, path=None, unit="m"):
     """Distance against the bump height of rough ground (mean and spread over re-trials), with
     the walker's distance on the flat floor and the height it evolved on, if any, marked."""
     fig, ax = _experiment(heights, distances, "tab:olive", "mean, rough ground")
@@ -149,7 +155,7 @@ def rough_experiment(heights, distances, flat=None, evolved_on=None, path=None):
     if evolved_on is not None:
         ax.axvline(evolved_on, color="grey", ls=":", label=f"evolved on {evolved_on:g} m")
     ax.set_xlabel("largest bump height (m)")
-    ax.set_ylabel("forward distance (m)")
+    ax.set_ylabel(progress_label(unit))
     ax.set_title("rough ground: a new terrain each re-trial")
     ax.legend(fontsize=8)
     return _save(fig, path)
@@ -195,32 +201,55 @@ def fitness(history, path=None):
     return _save(fig, path)
 
 
-def fragility(groups: dict[str, np.ndarray], path=None, recorded: float | None = None):
+def fragility(groups: dict[str, np.ndarray], path=None, recorded: float | None = None,
+              unit="m"):
     """Histograms of distance over perturbed re-trials, one panel per kind of perturbation."""
     fig, axes = plt.subplots(1, len(groups), figsize=(4 * len(groups), 3.4), squeeze=False)
     for ax, (name, d) in zip(axes[0], groups.items()):
         d = np.asarray(d).ravel()
         ax.hist(d, bins=min(20, max(5, len(d) // 3)), color="tab:blue", alpha=0.8)
-        ax.axvline(d.mean(), color="black", label=f"mean {d.mean():.2f} m")
+        ax.axvline(d.mean(), color="black", label=f"mean {d.mean():.2f} {unit}")
         if recorded is not None:
-            ax.axvline(recorded, color="tab:red", ls="--", label=f"evolved trial {recorded:.2f} m")
+            ax.axvline(recorded, color="tab:red", ls="--",
+                       label=f"evolved trial {recorded:.2f} {unit}")
         ax.set_title(name, fontsize=9)
-        ax.set_xlabel("forward distance (m)")
+        ax.set_xlabel(progress_label(unit))
         ax.legend(fontsize=7)
     axes[0][0].set_ylabel("re-trials")
     return _save(fig, path)
 
 
-def engines(groups: dict[str, np.ndarray], path=None):
+def engines(groups: dict[str, np.ndarray], path=None, unit="m"):
     """Distance over the same perturbed re-trials on each engine (box plots)."""
     fig, ax = plt.subplots(figsize=(6, 3.6))
     names = list(groups)
     ax.boxplot([np.asarray(groups[n]) for n in names], showmeans=True)
     ax.set_xticks(range(1, len(names) + 1), names)
-    ax.set_ylabel("forward distance (m)")
+    ax.set_ylabel(progress_label(unit))
     ax.set_title("engines over the same perturbed re-trials")
     return _save(fig, path)
 
 
+def turn_paths(trajs: dict, path=None):
+    """The torso's path seen from above in trials of each command (name -> Trajectory), with its
+    heading at the end: does the walker turn the way it is asked?"""
+    fig, ax = plt.subplots(figsize=(5.5, 5.0))
+    for (name, t), color in zip(trajs.items(), ("tab:blue", "tab:red", "tab:green")):
+        xy = np.concatenate([t.torso_pos[:, :2], t.final_qpos[None, :2]])
+        ax.plot(xy[:, 0], xy[:, 1], color=color,
+                label=f"{name}: turned {np.degrees(t.turn):+.0f} deg")
+        h = t.heading[-1]
+        ax.annotate("", xy=xy[-1] + 0.15 * np.array([np.cos(h), np.sin(h)]), xytext=xy[-1],
+                    arrowprops={"arrowstyle": "->", "color": color})
+    ax.plot(0, 0, "ko", ms=4, label="start (facing +x)")
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m), left is +")
+    ax.set_title("turning on command: the torso's path")
+    ax.legend(fontsize=8)
+    return _save(fig, path)
+
+
 __all__ = ["footfall", "neural_traces", "leg_outputs", "lag_stats", "period_experiment",
-           "carpet_experiment", "rough_experiment", "gene_drift", "fitness", "fragility", "engines"]
+           "carpet_experiment", "rough_experiment", "gene_drift", "fitness", "fragility", "engines",
+           "progress_label", "turn_paths"]

@@ -25,6 +25,7 @@ from mjx_quad.inputs import INPUTS
 from mjx_quad.pytree import pytree_dataclass
 
 LEG_NET = np.array([0, 0, 1, 1])   # genotype network of each leg (FL, FR, RL, RR)
+SIDE = np.array([1.0, -1.0, 1.0, -1.0], np.float32)   # +1 on the left (+y) legs
 
 
 @pytree_dataclass
@@ -91,14 +92,15 @@ class Senses:
     osc: jax.Array         # (4,) oscillator signal of each leg
     friction: jax.Array    # ()
     strength: jax.Array    # ()
+    steer: jax.Array       # () the turn command, +1 left, -1 right, 0 none
 
 
 def sense(cfg, qpos: jax.Array, qvel: jax.Array, grav: jax.Array, osc: jax.Array,
-          friction: jax.Array, strength: jax.Array) -> Senses:
+          friction: jax.Array, strength: jax.Array, steer=0.0) -> Senses:
     up_world = -grav / jnp.linalg.norm(grav)
     up = _rotate_inverse(qpos[3:7], up_world)
     return Senses(joint_pos=qpos[7:15], joint_vel=qvel[6:14], up=up, height=qpos[2], osc=osc,
-                  friction=friction, strength=strength)
+                  friction=friction, strength=strength, steer=jnp.asarray(steer, jnp.float32))
 
 
 def _rotate_inverse(quat: jax.Array, v: jax.Array) -> jax.Array:
@@ -128,6 +130,7 @@ def _features(cfg, s: Senses) -> tuple[dict, dict]:
         "knee_pos": s.joint_pos[1::2, None],
         "hip_vel": s.joint_vel[0::2, None] * vs,
         "knee_vel": s.joint_vel[1::2, None] * vs,
+        "steer": (s.steer * SIDE)[:, None],
     }
     return body_f, leg_f
 
@@ -164,7 +167,7 @@ def act(cfg, c: Controller, x: jax.Array) -> tuple[jax.Array, jax.Array]:
     return targets * cfg.max_joint_speed, out
 
 
-def control(cfg, c: Controller, t, qpos, qvel, grav, friction, strength) -> jax.Array:
-    """One policy step: (8,) target joint velocities at time t."""
-    s = sense(cfg, qpos, qvel, grav, oscillator(t, c), friction, strength)
+def control(cfg, c: Controller, t, qpos, qvel, grav, friction, strength, steer=0.0) -> jax.Array:
+    """One policy step: (8,) target joint velocities at time t under turn command `steer`."""
+    s = sense(cfg, qpos, qvel, grav, oscillator(t, c), friction, strength, steer)
     return act(cfg, c, network_inputs(cfg, s))[0]

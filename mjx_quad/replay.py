@@ -55,6 +55,7 @@ class Trajectory:
     peak_speed_sq: float    # the torso's peak squared linear speed over the trial (m^2/s^2)
     ground: np.ndarray | None = None   # (NROW, NCOL) heights (m) of the trial's rough ground
                                        # (mjx_quad.terrain), None on the flat floor
+    steer: float | None = None   # the turn command of a turn-task trial (+1 left, -1 right)
 
     @property
     def torso_pos(self) -> np.ndarray:
@@ -77,9 +78,31 @@ class Trajectory:
         return bool(_unstable(self.final_qpos, self.final_qvel, self.peak_speed_sq))
 
     @property
+    def heading(self) -> np.ndarray:
+        """(T + 1,) the torso's heading (rad, left positive) at each record and after the last
+        step, unwrapped, so that it keeps counting past half a turn."""
+        quat = np.concatenate([self.torso_quat, self.final_qpos[None, 3:7]])
+        return np.unwrap(rollout.heading(quat, np))
+
+    @property
+    def turn(self) -> float:
+        """The heading change over the trial (rad, left positive)."""
+        h = self.heading
+        return float(h[-1] - h[0])
+
+    @property
     def distance(self) -> float:
-        """Forward x displacement (m), 0 if unstable (as in `rollout`)."""
-        return 0.0 if self.unstable else float(self.final_qpos[0] - self.qpos[0, 0])
+        """The task's progress, 0 if unstable (as in `rollout`): forward x displacement (m), or
+        in a turn trial the heading change in the commanded direction (rad)."""
+        if self.unstable:
+            return 0.0
+        if self.steer is not None:
+            return self.steer * self.turn
+        return float(self.final_qpos[0] - self.qpos[0, 0])
+
+    @property
+    def unit(self) -> str:
+        return "rad" if self.steer is not None else "m"
 
     @property
     def duration(self) -> float:
@@ -97,14 +120,15 @@ def _unstable(q: np.ndarray, v: np.ndarray, peak_speed_sq) -> np.ndarray:
 
 
 def single_perturbation(qpos=None, qvel=None, friction_scale: float = 1.0,
-                        terrain: int = 0) -> rollout.Perturbation:
+                        terrain: int = 0, steer: float = 1.0) -> rollout.Perturbation:
     """A one-trial start perturbation: (8,) joint-angle and (8,) joint-velocity offsets, a
-    friction scale, and the seed of the trial's rough ground (used on rough terrain only)."""
+    friction scale, the seed of the trial's rough ground (used on rough terrain only) and the
+    turn command (turn task only; +1 left, -1 right)."""
     z = np.zeros(8, np.float32)
     return rollout.Perturbation(qpos=np.asarray(z if qpos is None else qpos, np.float32),
                                 qvel=np.asarray(z if qvel is None else qvel, np.float32),
                                 friction_scale=np.float32(friction_scale),
-                                terrain=np.uint32(terrain))
+                                terrain=np.uint32(terrain), steer=np.float32(steer))
 
 
 def _batched(pert: rollout.Perturbation | None, k: int) -> rollout.Perturbation:
@@ -113,7 +137,8 @@ def _batched(pert: rollout.Perturbation | None, k: int) -> rollout.Perturbation:
     return rollout.Perturbation(qpos=np.asarray(pert.qpos, np.float32).reshape(k, 8),
                                 qvel=np.asarray(pert.qvel, np.float32).reshape(k, 8),
                                 friction_scale=np.asarray(pert.friction_scale, np.float32).reshape(k),
-                                terrain=np.asarray(pert.terrain, np.uint32).reshape(k))
+                                terrain=np.asarray(pert.terrain, np.uint32).reshape(k),
+                                steer=np.asarray(pert.steer, np.float32).reshape(k))
 
 
 def replay(cfg, genome, engine: str = "native", perturb: rollout.Perturbation | None = None,
@@ -121,7 +146,8 @@ def replay(cfg, genome, engine: str = "native", perturb: rollout.Perturbation | 
     """Run `genome` for one trial of `cfg` on `engine` (one of ENGINES) and record it.
 
     `perturb` (see `single_perturbation`) offsets the start joint angles and velocities, scales
-    the floor friction and picks the rough ground (terrain seed 0 if not given); `physics`
+    the floor friction, picks the rough ground (terrain seed 0 if not given) and gives a turn
+    task's command (+1, a left turn, if not given); `physics`
     overrides the config's friction, pitch, strength, carpet friction and bump height.
     """
     check_engine(engine)
@@ -134,7 +160,10 @@ def replay(cfg, genome, engine: str = "native", perturb: rollout.Perturbation | 
         rec = jax.device_get(_mjx_fn(cfg, True)(phys, jnp.asarray(genome), pert))
     rec = {k: np.asarray(v)[0] for k, v in rec.items()}
     ground = (_ground(pert.terrain[0], phys.rough_height) if cfg.terrain == "rough" else None)
+    rec.pop("turn")   # Trajectory.turn has it from the record
+    steer = float(pert.steer[0]) if cfg.task == "turn" else None
     return Trajectory(engine=engine, time=np.arange(cfg.steps) * TIMESTEP, ground=ground,
+                      steer=steer,
                       contacts=rec.pop("contacts").astype(bool),
                       shin_contacts=rec.pop("shin_contacts").astype(bool),
                       peak_speed_sq=float(rec.pop("peak_speed_sq")), **rec)
@@ -143,7 +172,9 @@ def replay(cfg, genome, engine: str = "native", perturb: rollout.Perturbation | 
 def distances(cfg, genome, pert: rollout.Perturbation, engine: str = "native",
               physics: body.Physics | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Distance (K,) and unstable flag (K,) of `genome` on K trials perturbed by `pert`
-    (fields with a leading (K,) axis, as from `rollout.sample_perturbation`)."""
+    (fields with a leading (K,) axis, as from `rollout.sample_perturbation`). The distance is
+    the task's progress, as `rollout.Outcome.distance`: in a turn task, radians turned as
+    commanded."""
     check_engine(engine)
     genome = _check_genome(cfg, genome)
     phys = body.physics_from_config(cfg) if physics is None else physics
@@ -156,6 +187,8 @@ def distances(cfg, genome, pert: rollout.Perturbation, engine: str = "native",
         rec = _mjx_final(cfg, np.ascontiguousarray(genomes), pert, phys)
     q, v = rec["final_qpos"], rec["final_qvel"]
     bad = _unstable(q, v, rec["peak_speed_sq"])
+    if cfg.task == "turn":
+        return np.where(bad, 0.0, pert.steer * rec["turn"]), bad
     x0 = np.float32(body.start_pose(cfg.task)[0][0])
     return np.where(bad, 0.0, q[:, 0] - x0), bad
 
@@ -174,11 +207,12 @@ def _check_genome(cfg, genome) -> np.ndarray:
 
 
 # ---- policy, shared by both engines -----------------------------------------------------------
-def _policy_record(cfg, genome, i, qpos, qvel, grav, friction, strength):
+def _policy_record(cfg, genome, i, qpos, qvel, grav, friction, strength, steer):
     """rollout's policy step (`policy.control`), also returning what it computed on the way."""
     c = policy.decode(cfg, genome)
     osc = policy.oscillator(i * TIMESTEP, c)
-    s = policy.sense(cfg, qpos, qvel, grav, osc, friction, strength)
+    steer = steer if cfg.task == "turn" else 0.0
+    s = policy.sense(cfg, qpos, qvel, grav, osc, friction, strength, steer)
     x = policy.network_inputs(cfg, s)
     u, out = policy.act(cfg, c, x)
     return u, osc, x, out
@@ -194,7 +228,7 @@ def _native_policy_fn(cfg):
 @functools.lru_cache(maxsize=16)
 def _native_policy_for(cfg):
     fn = functools.partial(_policy_record, cfg)
-    return xla.jit(jax.vmap(fn, in_axes=(0, None, 0, 0, None, None, None)))
+    return xla.jit(jax.vmap(fn, in_axes=(0, None, 0, 0, None, None, None, 0)))
 
 
 @dataclasses.dataclass(frozen=True)
@@ -267,17 +301,22 @@ def _native(cfg, genomes: np.ndarray, pert: rollout.Perturbation, phys: body.Phy
     names = ("qpos", "qvel", "osc", "inputs", "outputs", "contacts", "shin_contacts")
     rec = {n: [] for n in names} if record else None
     peak = np.zeros(len(datas))
+    steer = jnp.asarray(pert.steer, jnp.float32)
+    yaw = rollout.heading(np.stack([d.qpos[3:7] for d in datas]), np)
+    turn = np.zeros(len(datas))
     for i in range(cfg.steps):
         qpos = np.stack([d.qpos for d in datas])
         qvel = np.stack([d.qvel for d in datas])
         peak = np.maximum(peak, rollout.torso_speed_sq(qvel))
         u, osc, x, out = jax.device_get(step(g, np.int32(i), qpos.astype(np.float32),
-                                             qvel.astype(np.float32), grav, fric, strength))
+                                             qvel.astype(np.float32), grav, fric, strength, steer))
         for j, (m, d) in enumerate(zip(models, datas)):
             d.ctrl[:] = u[j]
             if cfg.carpet_at is not None:
                 body.on_carpet_native(m, d, carpet_geoms, cfg.carpet_at, *mus[j])
             mujoco.mj_step(m, d)
+        new = rollout.heading(np.stack([d.qpos[3:7] for d in datas]), np)
+        turn, yaw = turn + rollout.heading_step(yaw, new, np), new
         if record:
             # geom_xpos after mj_step are the kinematics of the state before it
             touch = [_touching(legs, d.geom_xpos, d.geom_xmat[:, 2::3], np, h)
@@ -288,7 +327,7 @@ def _native(cfg, genomes: np.ndarray, pert: rollout.Perturbation, phys: body.Phy
                 rec[n].append(v)
     final_qvel = np.stack([d.qvel.copy() for d in datas])
     final = {"final_qpos": np.stack([d.qpos.copy() for d in datas]), "final_qvel": final_qvel,
-             "peak_speed_sq": np.maximum(peak, rollout.torso_speed_sq(final_qvel))}
+             "peak_speed_sq": np.maximum(peak, rollout.torso_speed_sq(final_qvel)), "turn": turn}
     if not record:
         return final
     return {**{n: np.stack(v, axis=1) for n, v in rec.items()}, **final}
@@ -299,7 +338,7 @@ MJX_BATCH = 16   # MJX re-trials run in batches of this size (padded), so one co
 
 
 def _mjx_trial(cfg, mx, phys, legs, record, d0, genome, pert_qpos, pert_qvel, friction_scale,
-               terrain_seed):
+               terrain_seed, steer):
     """`rollout._trial`'s trial (one robot; vmapped) with the friction scale always applied,
     returning the per-step record when `record`. Checked against rollout in tests/test_replay.py."""
     m, d = rollout.trial_start(cfg, mx, phys, d0, pert_qpos, pert_qvel, friction_scale,
@@ -309,11 +348,13 @@ def _mjx_trial(cfg, mx, phys, legs, record, d0, genome, pert_qpos, pert_qvel, fr
     grav = body.gravity(phys.pitch)
 
     def step(carry, i):
-        d, peak = carry
+        d, peak, yaw, turn = carry
         u, osc, x, out = _policy_record(cfg, genome, i, d.qpos, d.qvel, grav, phys.friction,
-                                        phys.strength)
+                                        phys.strength, steer)
         d2 = rollout.physics_step(cfg, m, d, u, rollout.carpet_mu(phys, friction_scale))
-        carry = (d2, jnp.maximum(peak, rollout.torso_speed_sq(d2.qvel)))
+        new = rollout.heading(d2.qpos[3:7])
+        carry = (d2, jnp.maximum(peak, rollout.torso_speed_sq(d2.qvel)), new,
+                 turn + rollout.heading_step(yaw, new))
         if not record:
             return carry, None
         # d2's kinematics are those of the state d
@@ -321,9 +362,10 @@ def _mjx_trial(cfg, mx, phys, legs, record, d0, genome, pert_qpos, pert_qvel, fr
         return carry, {"qpos": d.qpos, "qvel": d.qvel, "osc": osc, "inputs": x, "outputs": out,
                        "contacts": foot, "shin_contacts": shin}
 
-    start = (d, rollout.torso_speed_sq(d.qvel))
-    (d, peak), rec = jax.lax.scan(step, start, jnp.arange(cfg.steps))
-    return {**(rec or {}), "final_qpos": d.qpos, "final_qvel": d.qvel, "peak_speed_sq": peak}
+    start = (d, rollout.torso_speed_sq(d.qvel), rollout.heading(d.qpos[3:7]), jnp.float32(0))
+    (d, peak, _, turn), rec = jax.lax.scan(step, start, jnp.arange(cfg.steps))
+    return {**(rec or {}), "final_qpos": d.qpos, "final_qvel": d.qvel, "peak_speed_sq": peak,
+            "turn": turn}
 
 
 def _mjx_fn(cfg, record: bool):
@@ -346,7 +388,8 @@ def _mjx_fn_for(cfg, record: bool):
         c = rollout.resolved(cfg, mx, genomes.shape[0])
         d0 = rollout.initial_data(c, mx, genomes.shape[0])
         trial = functools.partial(_mjx_trial, c, mx, phys, legs, record, d0)
-        return jax.vmap(trial)(genomes, pert.qpos, pert.qvel, pert.friction_scale, pert.terrain)
+        return jax.vmap(trial)(genomes, pert.qpos, pert.qvel, pert.friction_scale, pert.terrain,
+                               pert.steer)
 
     return run
 
@@ -359,4 +402,4 @@ def _mjx_final(cfg, genomes: np.ndarray, pert: rollout.Perturbation, phys) -> di
         p = jax.tree.map(lambda x: np.asarray(x)[idx], pert)
         outs.append(jax.device_get(run(phys, jnp.asarray(genomes[idx]), p)))
     return {f: np.concatenate([o[f] for o in outs])[:k]
-            for f in ("final_qpos", "final_qvel", "peak_speed_sq")}
+            for f in ("final_qpos", "final_qvel", "peak_speed_sq", "turn")}

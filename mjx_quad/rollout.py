@@ -3,6 +3,10 @@ into the same `lax.scan` over time steps (paper: "Genetic Algorithm", fitness). 
 MJX-JAX or, with `Config.impl="warp"`, MJX-Warp; the code above `mjx.step` is the same.
 
 Fitness, walking: (forward x displacement of the torso)^2, zero for backward motion (the paper).
+Fitness, turning (task "turn", the paper's future work): each trial commands a left (+1) or a
+right (-1) turn, alternately; its progress is the torso's heading change in the commanded
+direction (rad, unwrapped step by step, so whole circles count), and fitness is its square, zero
+for turning the other way: the walk fitness with heading in place of x.
 Fitness, standing: the torso's mean height over the second half of the trial, as a fraction of
 the way from folded (0) to standing straight (1), clipped to [0, 1.5]. It rewards getting up and
 staying up; starting folded, doing nothing scores 0.
@@ -50,7 +54,9 @@ def is_unstable(q, v, peak_speed_sq, xp=jnp):
 class Outcome:
     """Per-trial results, each (batch,)."""
 
-    distance: jax.Array   # forward x displacement of the torso (m); 0 if unstable
+    distance: jax.Array   # the task's progress, 0 if unstable: forward x displacement of the torso
+                          # (m; walk, stand), its heading change in the commanded direction
+                          # (rad; turn)
     fitness: jax.Array
     unstable: jax.Array   # bool
 
@@ -65,11 +71,19 @@ class Perturbation:
     friction_scale: jax.Array  # (batch,)
     terrain: jax.Array       # (batch,) uint32 seed of the trial's rough ground (terrain.heights);
                              # unused on flat terrain
+    steer: jax.Array         # (batch,) the trial's turn command, +1 left, -1 right; used by the
+                             # turn task only (the others command 0)
+
+
+def commands(batch: int) -> jax.Array:
+    """(batch,) turn commands +1, -1, +1, ...: a genome's adjacent trials (`score`) alternate."""
+    return jnp.where(jnp.arange(batch) % 2 == 0, 1.0, -1.0)
 
 
 def no_perturbation(batch: int) -> Perturbation:
     return Perturbation(qpos=jnp.zeros((batch, 8)), qvel=jnp.zeros((batch, 8)),
-                        friction_scale=jnp.ones(batch), terrain=jnp.zeros(batch, jnp.uint32))
+                        friction_scale=jnp.ones(batch), terrain=jnp.zeros(batch, jnp.uint32),
+                        steer=commands(batch))
 
 
 TERRAIN_STREAM = 3   # folded into a perturbation's key for its terrain seeds, so the start-state
@@ -82,7 +96,20 @@ def sample_perturbation(key, batch: int, angle, velocity, friction) -> Perturbat
         qpos=angle * jax.random.normal(ka, (batch, 8)),
         qvel=velocity * jax.random.normal(kv, (batch, 8)),
         friction_scale=jnp.maximum(1.0 + friction * jax.random.normal(kf, (batch,)), 0.0),
-        terrain=jax.random.bits(jax.random.fold_in(key, TERRAIN_STREAM), (batch,), jnp.uint32))
+        terrain=jax.random.bits(jax.random.fold_in(key, TERRAIN_STREAM), (batch,), jnp.uint32),
+        steer=commands(batch))
+
+
+def heading(quat, xp=jnp):
+    """Yaw (rad, in (-pi, pi]) of the torso's forward axis from (..., 4) quaternions (w, x, y, z):
+    positive is a turn to the left."""
+    w, x, y, z = (quat[..., i] for i in range(4))
+    return xp.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+
+
+def heading_step(before, after, xp=jnp):
+    """The heading change from yaw `before` to `after`, taken as the one under half a turn."""
+    return xp.mod(after - before + xp.pi, 2 * xp.pi) - xp.pi
 
 
 # Name of the vmapped axis over runs (sweep programs), so that a trial can count every robot of
@@ -229,7 +256,7 @@ def carpet_mu(phys, friction_scale=None):
     return phys.carpet_friction if friction_scale is None else phys.carpet_friction * friction_scale
 
 
-def _trial(cfg, mx, phys, d0, genome, pert_qpos, pert_qvel, friction_scale, terrain_seed):
+def _trial(cfg, mx, phys, d0, genome, pert_qpos, pert_qvel, friction_scale, terrain_seed, steer):
     """One robot, one trial (vmapped by `simulate`), from `d0` (`initial_data`)."""
     scale = friction_scale if cfg.perturb_friction > 0 else None
     m, d = trial_start(cfg, mx, phys, d0, pert_qpos, pert_qvel, scale, terrain_seed)
@@ -239,24 +266,32 @@ def _trial(cfg, mx, phys, d0, genome, pert_qpos, pert_qvel, friction_scale, terr
     grav = body.gravity(phys.pitch)
     steps = cfg.steps
     half = steps // 2
+    turn = cfg.task == "turn"
+    steer = steer if turn else 0.0
 
     def step(carry, i):
-        d, height_sum, peak = carry
+        d, acc, peak, yaw = carry   # acc: heights of the second half, or (turn) heading steps
         u = policy.control(cfg, ctrl, i * TIMESTEP, d.qpos, d.qvel, grav, phys.friction,
-                           phys.strength)
+                           phys.strength, steer)
         d = physics_step(cfg, m, d, u, mu)
-        height_sum = height_sum + jnp.where(i >= half, d.qpos[2], 0.0)
-        return (d, height_sum, jnp.maximum(peak, torso_speed_sq(d.qvel))), None
+        if turn:
+            new = heading(d.qpos[3:7])
+            acc, yaw = acc + heading_step(yaw, new), new
+        else:
+            acc = acc + jnp.where(i >= half, d.qpos[2], 0.0)
+        return (d, acc, jnp.maximum(peak, torso_speed_sq(d.qvel)), yaw), None
 
-    start = (d, jnp.float32(0), torso_speed_sq(d.qvel))   # the peak counts the start state too
-    (d, height_sum, peak), _ = jax.lax.scan(step, start, jnp.arange(steps), unroll=cfg.unroll)
+    # the peak counts the start state too
+    start = (d, jnp.float32(0), torso_speed_sq(d.qvel), heading(d.qpos[3:7]))
+    (d, acc, peak, _), _ = jax.lax.scan(step, start, jnp.arange(steps), unroll=cfg.unroll)
     q = d.qpos
     unstable = is_unstable(q, d.qvel, peak)
-    distance = jnp.where(unstable, 0.0, q[0] - x0)
-    if cfg.task == "walk":
+    progress = steer * acc if turn else q[0] - x0
+    distance = jnp.where(unstable, 0.0, progress)
+    if cfg.task in ("walk", "turn"):
         fitness = jnp.maximum(distance, 0.0) ** 2
     else:
-        mean_h = height_sum / (steps - half)
+        mean_h = acc / (steps - half)
         frac = (mean_h - body.FOLDED_HEIGHT) / (body.STAND_HEIGHT - body.FOLDED_HEIGHT)
         fitness = jnp.clip(frac, 0.0, 1.5)
     fitness = jnp.where(unstable, 0.0, fitness)
@@ -268,7 +303,8 @@ def simulate(cfg, mx, phys, genomes: jax.Array, pert: Perturbation) -> Outcome:
     batch = genomes.shape[0]
     cfg = resolved(cfg, mx, batch)
     run = functools.partial(_trial, cfg, mx, phys, initial_data(cfg, mx, batch))
-    return jax.vmap(run)(genomes, pert.qpos, pert.qvel, pert.friction_scale, pert.terrain)
+    return jax.vmap(run)(genomes, pert.qpos, pert.qvel, pert.friction_scale, pert.terrain,
+                         pert.steer)
 
 
 def score(cfg, mx, phys, genomes: jax.Array, key) -> tuple[jax.Array, Outcome]:
@@ -293,5 +329,6 @@ def robot_steps(cfg, generations: int = 1) -> int:
 
 
 __all__ = ["Outcome", "Perturbation", "make_mjx_model", "initial_data", "simulate", "score",
-           "robot_steps", "no_perturbation", "sample_perturbation", "RUNS_AXIS",
+           "robot_steps", "no_perturbation", "sample_perturbation", "commands", "heading",
+           "RUNS_AXIS",
            "NondeterminismWarning", "WARP_GRAPH_ENV"]

@@ -24,8 +24,10 @@ AXIS_LABELS = {"friction": "floor friction coefficient",
 
 
 def fitness_label(task: str, what: str) -> str:
-    """`what` fitness with its unit: the squared forward distance, or the standing fraction."""
-    unit = "m², forward distance squared" if task == "walk" else "0 folded, 1 standing"
+    """`what` fitness with its unit: the squared forward distance or turn, or the standing
+    fraction."""
+    unit = {"walk": "m², forward distance squared",
+            "turn": "rad², turn as commanded squared"}.get(task, "0 folded, 1 standing")
     return f"{what} fitness ({unit})"
 
 
@@ -40,8 +42,9 @@ def final_fitness_figure(sr: SweepResult, path) -> Path:
     axis = _numeric_axis(sr)
     x = [s[axis] for s in stats] if axis else list(range(len(stats)))
     fig, axes = plt.subplots(1, 2, figsize=(10, 4))
-    retrial = ("best walker, re-trial distance (m)" if sr.base.task == "walk"
-               else "best stander, forward drift over re-trials (m)")
+    retrial = {"walk": "best walker, re-trial distance (m)",
+               "turn": "best turner, re-trial turn as commanded (rad)"}.get(
+        sr.base.task, "best stander, forward drift over re-trials (m)")
     for ax, key, label in ((axes[0], "fitness", fitness_label(sr.base.task, "final best")),
                            (axes[1], "retrial_distance", retrial)):
         ax.errorbar(x, [s[f"{key}_mean"] for s in stats], yerr=[s[f"{key}_ci95"] for s in stats],

@@ -1,0 +1,114 @@
+"""Turning on command (`Config(task="turn")`): a "steer" input signed by side, trials that
+alternate left and right commands, and progress measured as the heading turned as commanded."""
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from mjx_quad import Config, ConfigError, analysis, body, evolution, policy, replay, rollout
+from mjx_quad.config import preset
+
+STEER_INPUTS = ("bias", "oscillator", "hip_pos", "knee_pos", "hip_vel", "knee_vel", "steer")
+TURN = Config(task="turn", trials=2, inputs=STEER_INPUTS, population=6, elite_fraction=0.34,
+              generations=2, chunk=2, trial_seconds=0.5, retrials=2, seed=5)
+STEER_ROW = STEER_INPUTS.index("steer")
+
+
+def _genome(seed: int, steer_weights: bool = True) -> np.ndarray:
+    """A random genome of TURN that moves: big output weights, a 0.4 s period; without
+    `steer_weights` the steer input's weights are zero, so the command changes nothing."""
+    g = np.random.default_rng(seed).normal(0, 1.0, TURN.genome_size).astype(np.float32)
+    for a, _ in policy.weight_slices(TURN):
+        w = g[a].reshape(TURN.num_inputs, TURN.hidden_size)
+        if not steer_weights:
+            w[STEER_ROW] = 0.0
+        g[a] = w.reshape(-1)
+    g[TURN.num_weights:] = (0.4, 0.5, 0.0)
+    return g
+
+
+def test_turn_config_is_checked():
+    with pytest.raises(ConfigError, match="trials.*even"):
+        dataclasses.replace(TURN, trials=3)
+    with pytest.raises(ConfigError, match="inputs.*steer"):
+        Config(task="turn", trials=2)
+    p = preset("turn")
+    assert p.task == "turn" and p.trials == 2 and "steer" in p.input_names and p.unit == "rad"
+    assert p.num_inputs == 7 and Config().unit == "m"
+    # a turn task's two trials differ (their commands); four unperturbed ones repeat them
+    assert evolution.identical_trials_warning(TURN) is None
+    assert "each command's trial 2 times" in evolution.identical_trials_warning(
+        dataclasses.replace(TURN, trials=4))
+
+
+def test_steer_input_is_the_command_signed_by_side():
+    qpos, qvel = body.start_pose("walk")
+    s = policy.sense(TURN, jnp.asarray(qpos, jnp.float32), jnp.zeros(14), body.gravity(0.0),
+                     jnp.ones(4), jnp.float32(0.2), jnp.float32(1.0), steer=0.7)
+    x = np.asarray(policy.network_inputs(TURN, s))
+    np.testing.assert_allclose(x[:, STEER_ROW], [0.7, -0.7, 0.7, -0.7], rtol=1e-6)  # FL FR RL RR
+    np.testing.assert_array_equal(np.asarray(rollout.commands(5)), [1, -1, 1, -1, 1])
+
+
+def test_heading_counts_whole_turns():
+    """Headings unwrap step by step: three turns and a bit to the left are 3.1 x 2 pi."""
+    yaw = np.linspace(0, 3.1 * 2 * np.pi, 400)
+    quat = np.stack([np.cos(yaw / 2), 0 * yaw, 0 * yaw, np.sin(yaw / 2)], -1)
+    h = np.asarray(rollout.heading(jnp.asarray(quat, jnp.float32)))
+    assert np.all(np.abs(h) <= np.pi + 1e-6)
+    steps = np.asarray(rollout.heading_step(jnp.asarray(h[:-1]), jnp.asarray(h[1:])))
+    assert steps.sum() == pytest.approx(yaw[-1], rel=1e-4)
+    assert np.unwrap(rollout.heading(quat, np))[-1] == pytest.approx(yaw[-1], rel=1e-9)
+
+
+@pytest.fixture(scope="module")
+def outcomes():
+    """Rollout outcomes of two genomes (one deaf to the command), each asked left then right."""
+    mx = evolution._model_for(TURN)
+    genomes = jnp.asarray(np.stack([_genome(1), _genome(1), _genome(1, False), _genome(1, False)]))
+    out = rollout.simulate(TURN, mx, body.physics_from_config(TURN), genomes,
+                           rollout.no_perturbation(4))
+    return jax.device_get(out)
+
+
+def test_a_deaf_genome_scores_its_turn_with_the_commands_sign(outcomes):
+    """With the steer weights at zero both trials are one trajectory: the progress is its
+    heading change, signed by each trial's command (bit for bit opposite)."""
+    d = np.asarray(outcomes.distance)
+    assert d[2] == -d[3] and abs(d[2]) > 1e-3
+    assert d[0] != -d[1]          # the steer weights change the trajectory
+    f = np.asarray(outcomes.fitness)
+    np.testing.assert_allclose(f, np.maximum(d, 0) ** 2, rtol=1e-6)
+    assert not np.asarray(outcomes.unstable).any()
+
+
+def test_engines_measure_the_same_turn(outcomes):
+    """The MJX replay's recorded heading gives rollout's progress; the C engine's agrees over
+    this short trial, for each command."""
+    g = _genome(1)
+    pert = jax.device_get(rollout.no_perturbation(2))
+    for j, steer in enumerate((1.0, -1.0)):
+        t = replay.replay(TURN, g, engine="mjx", perturb=replay.single_perturbation(steer=steer))
+        assert t.steer == steer and t.unit == "rad"
+        assert t.distance == pytest.approx(float(outcomes.distance[j]), abs=1e-4)
+        assert t.turn * steer == pytest.approx(t.distance)
+    for engine in replay.ENGINES:
+        d, bad = replay.distances(TURN, g, pert, engine=engine)
+        np.testing.assert_allclose(d, outcomes.distance[:2], atol=2e-3, err_msg=engine)
+        assert not bad.any()
+
+
+def test_turn_evolution_records_turns_and_analyzes(tmp_path):
+    r = evolution.evolve(TURN, progress=None)
+    assert r.history["best_distance"].shape == (TURN.generations,)
+    _, out = evolution._cached_score(TURN)(body.physics_from_config(TURN), r.best_population,
+                                          r.best_trial_key)
+    d = np.asarray(out.distance)[r.best_index]
+    assert r.best_fitness == pytest.approx(float(np.mean(np.maximum(d, 0) ** 2)), rel=1e-5)
+    s = analysis.analyze(r, tmp_path, engine="native", compare=(), n=2, period_n=1, log=None)
+    assert s["unit"] == "rad" and s["task"] == "turn"
+    assert s["turn"]["left_rad"] == pytest.approx(s["distance"])
+    assert (tmp_path / "turn_paths.png").stat().st_size > 10_000
