@@ -2,11 +2,26 @@
 test that uses TINY shares one compilation; the session fixture runs the tiny evolution once."""
 
 import os
+import shutil
+import tempfile
 
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
-os.environ["MJX_QUAD_COMPILE_CACHE"] = "0"   # tests compile afresh; test_cli checks the cache
+os.environ["MJX_QUAD_COMPILE_CACHE"] = "0"   # the CLI's own cache stays off; test_cli checks it
 
+# One JAX persistent compilation cache for the whole test run, made by the pytest process before
+# it starts its xdist workers, which inherit the variable: a program that two test files (two
+# workers) or two jit wrappers compile alike is compiled once. A cached program is the same
+# executable, so no result changes. test_checkpoint's `mjx-quad` processes load from it too.
+_OWN_CACHE = "MJX_QUAD_TEST_XLA_CACHE" not in os.environ
+if _OWN_CACHE:
+    os.environ["MJX_QUAD_TEST_XLA_CACHE"] = tempfile.mkdtemp(prefix="mjx-quad-test-xla-")
+XLA_CACHE = os.environ["MJX_QUAD_TEST_XLA_CACHE"]
+
+import jax  # noqa: E402
 import pytest  # noqa: E402
+
+jax.config.update("jax_compilation_cache_dir", XLA_CACHE)
+jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
 
 from mjx_quad import Config, evolve  # noqa: E402
 
@@ -31,6 +46,12 @@ def crashing_states(mx, n: int, seed: int, warmstart: bool = False):
     qvel = jnp.asarray(np.random.default_rng(seed).normal(0, 3, (n, mx.nv)), jnp.float32)
     return jax.vmap(lambda v: d.replace(qvel=v, qpos=d.qpos.at[2].set(0.12),
                                         **({"qacc_warmstart": 2 * v} if warmstart else {})))(qvel)
+
+
+def pytest_unconfigure(config):
+    """The process that made the cache removes it at the end of the run."""
+    if _OWN_CACHE:
+        shutil.rmtree(XLA_CACHE, ignore_errors=True)
 
 
 @pytest.fixture(scope="session")

@@ -2,9 +2,8 @@
 `mjx-quad evolve` processes killed with SIGKILL or stopped with SIGINT.
 
 The configs here differ from TINY only in fields that are not compiled (generations,
-checkpointing), so they share its compiled programs. The subprocesses recompile: this module turns
-on JAX's persistent compilation cache in a temporary directory for the whole test session, so the
-programs compiled here are loaded, not recompiled, by the `mjx-quad` processes it starts.
+checkpointing), so they share its compiled programs. The `mjx-quad` processes it starts load
+them from the test run's persistent compilation cache (conftest.XLA_CACHE), not recompile them.
 """
 
 import dataclasses
@@ -15,7 +14,6 @@ import shutil
 import signal
 import subprocess
 import sys
-import tempfile
 import threading
 import time
 from pathlib import Path
@@ -29,10 +27,8 @@ from mjx_quad import checkpoint as ckpt
 from mjx_quad import evolution
 from mjx_quad.evolution import init_state
 
-from conftest import TINY
+from conftest import TINY, XLA_CACHE as CACHE
 
-CACHE = tempfile.mkdtemp(prefix="mjx-quad-test-jax-cache-")
-jax.config.update("jax_compilation_cache_dir", CACHE)
 REPO = Path(__file__).resolve().parent.parent
 
 # 8 generations in chunks of 2, a checkpoint after every chunk, the last 3 kept

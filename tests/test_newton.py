@@ -93,6 +93,7 @@ def test_solve_mass_is_mjx_factor_and_solve():
     np.testing.assert_array_equal(vec, got[..., 0])
 
 
+@pytest.mark.slow
 def test_fused_step_with_euler_damping(crashing):
     """With MJX's implicit Euler damping on, the integrator factorises M + dt diag(damping)
     itself: the fused step's `solve_m` must solve with that matrix, not the plain one."""

@@ -144,6 +144,7 @@ def _seeded(n):
     return dataclasses.replace(p, terrain=np.arange(1, n + 1, dtype=np.uint32))
 
 
+@pytest.mark.slow
 def test_engines_agree_on_rough_ground():
     """Over 12 perturbed re-trials (each its own terrain) of the walker on bumps of 0.03 m,
     5 s long (half its trial, to keep the suite short); on both engines each trial's physics

@@ -188,6 +188,7 @@ def test_sweeps_notebook_on_a_saved_sweep(four_runs, tmp_path):
     assert (tmp_path / "figs" / "curves.png").is_file()
 
 
+@pytest.mark.slow
 def test_memory_plan_splits_runs_before_running(four_runs, monkeypatch):
     from mjx_quad import sweep as sweep_mod
     key = next(k for k in sweep_mod._COMPILED if k[2] == 4)

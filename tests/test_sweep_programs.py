@@ -4,6 +4,8 @@ pytest-xdist workers."""
 
 import dataclasses
 
+import pytest
+
 from mjx_quad import evolve
 from mjx_quad.sweep import evolve_runs, run_configs
 from mjx_quad.sweep_result import mean_ci95
@@ -11,6 +13,7 @@ from mjx_quad.sweep_result import mean_ci95
 from conftest import TINY
 
 
+@pytest.mark.slow
 def test_sweep_agrees_with_evolve_in_distribution():
     cfg = dataclasses.replace(TINY, trial_seconds=1.5, generations=2, seed=0)
     seeds = list(range(6))

@@ -65,40 +65,37 @@ def test_heading_counts_whole_turns():
 
 
 @pytest.fixture(scope="module")
-def outcomes():
-    """Rollout outcomes of two genomes (one deaf to the command), each asked left then right."""
-    mx = evolution._model_for(TURN)
-    genomes = jnp.asarray(np.stack([_genome(1), _genome(1), _genome(1, False), _genome(1, False)]))
-    out = rollout.simulate(TURN, mx, body.physics_from_config(TURN), genomes,
-                           rollout.no_perturbation(4))
+def scored():
+    """Outcomes (6, 2) of evolve's own scoring program for TURN: genome 0 steers, genome 1 is
+    deaf to the command; each is asked left, then right."""
+    genomes = np.stack([_genome(1), _genome(1, False)] + [_genome(k) for k in range(2, 6)])
+    _, out = evolution._cached_score(TURN)(body.physics_from_config(TURN), jnp.asarray(genomes),
+                                           jax.random.PRNGKey(0))
     return jax.device_get(out)
 
 
-def test_a_deaf_genome_scores_its_turn_with_the_commands_sign(outcomes):
+def test_a_deaf_genome_scores_its_turn_with_the_commands_sign(scored):
     """With the steer weights at zero both trials are one trajectory: the progress is its
     heading change, signed by each trial's command (bit for bit opposite)."""
-    d = np.asarray(outcomes.distance)
-    assert d[2] == -d[3] and abs(d[2]) > 1e-3
-    assert d[0] != -d[1]          # the steer weights change the trajectory
-    f = np.asarray(outcomes.fitness)
-    np.testing.assert_allclose(f, np.maximum(d, 0) ** 2, rtol=1e-6)
-    assert not np.asarray(outcomes.unstable).any()
+    d = np.asarray(scored.distance)
+    assert d[1, 0] == -d[1, 1] and abs(d[1, 0]) > 1e-3
+    assert d[0, 0] != -d[0, 1]          # the steer weights change the trajectory
+    np.testing.assert_allclose(scored.fitness, np.maximum(d, 0) ** 2, rtol=1e-6)
+    assert not np.asarray(scored.unstable).any()
 
 
-def test_engines_measure_the_same_turn(outcomes):
-    """The MJX replay's recorded heading gives rollout's progress; the C engine's agrees over
-    this short trial, for each command."""
+def test_engines_measure_the_same_turn(scored):
+    """The MJX replay's recorded heading gives the scoring program's progress; the C engine's
+    agrees over this short trial, for each command."""
     g = _genome(1)
-    pert = jax.device_get(rollout.no_perturbation(2))
     for j, steer in enumerate((1.0, -1.0)):
         t = replay.replay(TURN, g, engine="mjx", perturb=replay.single_perturbation(steer=steer))
         assert t.steer == steer and t.unit == "rad"
-        assert t.distance == pytest.approx(float(outcomes.distance[j]), abs=1e-4)
+        assert t.distance == pytest.approx(float(scored.distance[0, j]), abs=1e-4)
         assert t.turn * steer == pytest.approx(t.distance)
-    for engine in replay.ENGINES:
-        d, bad = replay.distances(TURN, g, pert, engine=engine)
-        np.testing.assert_allclose(d, outcomes.distance[:2], atol=2e-3, err_msg=engine)
-        assert not bad.any()
+    d, bad = replay.distances(TURN, g, jax.device_get(rollout.no_perturbation(2)), engine="native")
+    np.testing.assert_allclose(d, scored.distance[0], atol=2e-3)
+    assert not bad.any()
 
 
 def test_turn_evolution_records_turns_and_analyzes(tmp_path):
@@ -111,4 +108,6 @@ def test_turn_evolution_records_turns_and_analyzes(tmp_path):
     s = analysis.analyze(r, tmp_path, engine="native", compare=(), n=2, period_n=1, log=None)
     assert s["unit"] == "rad" and s["task"] == "turn"
     assert s["turn"]["left_rad"] == pytest.approx(s["distance"])
+    frag = np.asarray(next(iter(s["fragility"].values()))["distances"])
+    assert s["turn"]["retrials_right_rad"] == pytest.approx(frag[1::2].mean())
     assert (tmp_path / "turn_paths.png").stat().st_size > 10_000

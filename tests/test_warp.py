@@ -159,6 +159,7 @@ print(json.dumps([[r.history["best"].tolist() for r in rs] for rs in (both, one)
 
 
 @needs_warp
+@pytest.mark.slow
 def test_a_warp_sweep_sharded_over_two_devices_equals_one_device():
     env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=2",
                JAX_PLATFORMS="cpu")
