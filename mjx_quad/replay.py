@@ -302,7 +302,8 @@ def _native(cfg, genomes: np.ndarray, pert: rollout.Perturbation, phys: body.Phy
     rec = {n: [] for n in names} if record else None
     peak = np.zeros(len(datas))
     steer = jnp.asarray(pert.steer, jnp.float32)
-    yaw = rollout.heading(np.stack([d.qpos[3:7] for d in datas]), np)
+    turning = cfg.task == "turn"   # only a turn trial's heading is followed, step by step
+    yaw = rollout.heading(np.stack([d.qpos[3:7] for d in datas]), np) if turning else None
     turn = np.zeros(len(datas))
     for i in range(cfg.steps):
         qpos = np.stack([d.qpos for d in datas])
@@ -315,8 +316,9 @@ def _native(cfg, genomes: np.ndarray, pert: rollout.Perturbation, phys: body.Phy
             if cfg.carpet_at is not None:
                 body.on_carpet_native(m, d, carpet_geoms, cfg.carpet_at, *mus[j])
             mujoco.mj_step(m, d)
-        new = rollout.heading(np.stack([d.qpos[3:7] for d in datas]), np)
-        turn, yaw = turn + rollout.heading_step(yaw, new, np), new
+        if turning:
+            new = rollout.heading(np.stack([d.qpos[3:7] for d in datas]), np)
+            turn, yaw = turn + rollout.heading_step(yaw, new, np), new
         if record:
             # geom_xpos after mj_step are the kinematics of the state before it
             touch = [_touching(legs, d.geom_xpos, d.geom_xmat[:, 2::3], np, h)
@@ -352,9 +354,10 @@ def _mjx_trial(cfg, mx, phys, legs, record, d0, genome, pert_qpos, pert_qvel, fr
         u, osc, x, out = _policy_record(cfg, genome, i, d.qpos, d.qvel, grav, phys.friction,
                                         phys.strength, steer)
         d2 = rollout.physics_step(cfg, m, d, u, rollout.carpet_mu(phys, friction_scale))
-        new = rollout.heading(d2.qpos[3:7])
-        carry = (d2, jnp.maximum(peak, rollout.torso_speed_sq(d2.qvel)), new,
-                 turn + rollout.heading_step(yaw, new))
+        if cfg.task == "turn":   # only a turn trial's heading is followed
+            new = rollout.heading(d2.qpos[3:7])
+            yaw, turn = new, turn + rollout.heading_step(yaw, new)
+        carry = (d2, jnp.maximum(peak, rollout.torso_speed_sq(d2.qvel)), yaw, turn)
         if not record:
             return carry, None
         # d2's kinematics are those of the state d
