@@ -163,6 +163,17 @@ def test_engines_agree_on_rough_ground():
     assert replay.distances(cfg, r.best_genome, last)[0][0] == d["native"][15]
 
 
+def test_c_engine_runs_each_trial_on_its_own_terrain():
+    """`replay.distances` on the C engine (the slow engine test above checks MJX's too): the
+    same start on four terrains, four distances; the last trial on its own, the same distance."""
+    r = Result.load(WALKER)
+    cfg = dataclasses.replace(r.config, terrain="rough", rough_height=0.05, trial_seconds=3.0)
+    d = replay.distances(cfg, r.best_genome, _seeded(4))[0]
+    assert np.ptp(d) > 0.02, d
+    last = jax.tree.map(lambda a: a[3:], _seeded(4))
+    assert replay.distances(cfg, r.best_genome, last)[0][0] == d[3]
+
+
 def test_evolves_program_runs_each_trial_on_its_own_terrain():
     """`rollout.simulate` (what `evolve` scores with): the same start on four terrains, four
     distances; the same trial on its own, the same distance."""
