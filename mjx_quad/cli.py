@@ -68,6 +68,8 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--seconds", type=float, help="only the first S seconds of the trial")
     r.add_argument("--fps", type=float, default=25.0)
     r.add_argument("--size", default="320x240", help="WIDTHxHEIGHT, at most 640x480")
+    r.add_argument("--steer", type=float, choices=(1.0, -1.0), default=None,
+                   help="a turn result's command: 1 asks left (the default), -1 right")
     for name, parser in (("show", s), ("sweep", w), ("analyze", a), ("render", r)):
         parser.error = lambda message, name=name: _usage_error(name, message)
     return p
@@ -298,8 +300,15 @@ def _render(args) -> int:
     except ValueError:
         raise ValueError(f"--size expects WIDTHxHEIGHT, got {args.size!r}") from None
     r = Result.load(args.result)
+    perturb = None
+    if args.steer is not None:
+        if r.config.task != "turn":
+            raise ValueError(f"--steer is for a turn result; {args.result} is a "
+                             f"{r.config.task} result")
+        from mjx_quad.replay import single_perturbation
+        perturb = single_perturbation(steer=args.steer)
     path = render(r.config, r.best_genome, args.out, engine=args.engine, fps=args.fps,
-                  width=width, height=height, seconds=args.seconds)
+                  width=width, height=height, seconds=args.seconds, perturb=perturb)
     print(f"wrote {path}")
     return 0
 

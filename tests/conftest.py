@@ -3,10 +3,34 @@ test that uses TINY shares one compilation; the session fixture runs the tiny ev
 
 import os
 import shutil
+import subprocess
+import sys
 import tempfile
 
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
 os.environ["MJX_QUAD_COMPILE_CACHE"] = "0"   # the CLI's own cache stays off; test_cli checks it
+
+# The suite is mostly compiles of tiny programs. XLA's CPU loop emitters (its fusion emitters
+# off) compile MJX's programs 1.3-1.6x faster and run them as fast at these sizes (a paper-sized
+# generation 12% slower, so the package keeps XLA's default: benchmarks/RESULTS.md, session 23).
+# Set in XLA_FLAGS, so every program and every test's subprocess gets it, once a subprocess shows
+# that this jaxlib knows the flag (an unknown XLA_FLAGS entry aborts a process).
+# MJX_QUAD_TEST_XLA_DEFAULTS=1 runs the suite under XLA's defaults.
+FAST_COMPILE = "--xla_cpu_use_fusion_emitters=false"
+
+
+def _with_fast_compile() -> None:
+    flags = os.environ.get("XLA_FLAGS", "")
+    if FAST_COMPILE in flags or os.environ.get("MJX_QUAD_TEST_XLA_DEFAULTS") == "1":
+        return
+    flags = f"{flags} {FAST_COMPILE}".strip()
+    probe = subprocess.run([sys.executable, "-c", "import jax.numpy as j; print(j.ones(2).sum())"],
+                           env=dict(os.environ, XLA_FLAGS=flags), capture_output=True, timeout=300)
+    if probe.returncode == 0:
+        os.environ["XLA_FLAGS"] = flags
+
+
+_with_fast_compile()
 
 # One JAX persistent compilation cache for the whole test run, made by the pytest process before
 # it starts its xdist workers, which inherit the variable: a program that two test files (two

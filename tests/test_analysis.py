@@ -72,8 +72,9 @@ def test_cli_errors(saved, tmp_path, capsys):
     assert cli.main(["analyze", str(tmp_path)]) == 2
     assert cli.main(["analyze", str(saved), "--engine", "ode", "--compare", ""]) == 2
     assert cli.main(["render", str(saved), "--size", "big"]) == 2
+    assert cli.main(["render", str(saved), "--steer", "-1"]) == 2   # a walk result
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 3 and "engine" in err[1] and "--size" in err[2]
+    assert len(err) == 4 and "engine" in err[1] and "--size" in err[2] and "turn" in err[3]
 
 
 def test_notebook_runs_on_a_tiny_result(saved):

@@ -61,9 +61,9 @@ def test_on_carpet_sets_the_pairs_beyond_the_line():
 
 def test_carpet_far_away_or_everywhere_is_one_floor():
     """A carpet beyond reach leaves every trial as it was, bit for bit; a carpet under the whole
-    trial is a floor of the carpet's friction, bit for bit, with each trial's friction scale
-    applied to both (minimal inputs: the robot does not sense the friction). MJX rollout (the
-    program evolve runs) and the C engine."""
+    trial is a floor of the carpet's friction, with each trial's friction scale applied to both
+    (minimal inputs: the robot does not sense the friction): bit for bit on the C engine, to
+    float32 rounding on the MJX rollout (the program evolve runs)."""
     scaled = dataclasses.replace(TINY, perturb_friction=0.3)
     pop = evolution.init_state(scaled, jax.random.PRNGKey(1)).population
     pop = pop.at[:, :TINY.num_weights].multiply(10.0)          # a vigorous controller
@@ -74,8 +74,10 @@ def test_carpet_far_away_or_everywhere_is_one_floor():
         return np.asarray(out.distance)
 
     flat = distances(dataclasses.replace(scaled, friction=0.9))
-    np.testing.assert_array_equal(
-        distances(dataclasses.replace(scaled, carpet_at=-1e3, carpet_friction=0.9)), flat)
+    # XLA compiles the carpet's program apart, so it may round apart (seen: 1 ulp, 7e-9 m)
+    np.testing.assert_allclose(
+        distances(dataclasses.replace(scaled, carpet_at=-1e3, carpet_friction=0.9)), flat,
+        rtol=0, atol=1e-6)
     assert np.abs(flat).max() > 1e-3
     g = np.asarray(pop[0])
     pert = analysis.perturbations(jax.random.PRNGKey(5), 3, 0.05, friction=0.3)

@@ -35,6 +35,7 @@ def _distances(c, genomes, mx=None):
         jnp.asarray(genomes)))
 
 
+@pytest.mark.slow   # 60-90 s: a step compiled twice over; `unroll` stays 1 unless a user sets it
 def test_unrolled_scan_simulates_the_same_trials(genomes):
     """`unroll` is a speed knob: the same trials to float32 rounding, not another physics."""
     run = lambda c: _distances(c, genomes)

@@ -68,8 +68,8 @@ print(json.dumps([r.history["best"].tolist() + r.history["mean"].tolist() for r 
 
 
 def test_sharded_over_four_devices_equals_unsharded(four_runs):
-    env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=4",
-               JAX_PLATFORMS="cpu")
+    flags = f"{os.environ.get('XLA_FLAGS', '')} --xla_force_host_platform_device_count=4"
+    env = dict(os.environ, XLA_FLAGS=flags, JAX_PLATFORMS="cpu")
     code = SHARDED.format(root=str(ROOT), tests=str(ROOT / "tests"), seeds=SEEDS, grid=GRID)
     p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env,
                        timeout=600)

@@ -8,7 +8,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from mjx_quad import Config, ConfigError, analysis, body, evolution, policy, replay, rollout
+from mjx_quad import Config, ConfigError, analysis, body, cli, evolution, policy, replay, rollout
 from mjx_quad.config import preset
 
 STEER_INPUTS = ("bias", "oscillator", "hip_pos", "knee_pos", "hip_vel", "knee_vel", "steer")
@@ -111,3 +111,9 @@ def test_turn_evolution_records_turns_and_analyzes(tmp_path):
     frag = np.asarray(next(iter(s["fragility"].values()))["distances"])
     assert s["turn"]["retrials_right_rad"] == pytest.approx(frag[1::2].mean())
     assert (tmp_path / "turn_paths.png").stat().st_size > 10_000
+    r.save(tmp_path / "run")
+    videos = [tmp_path / f"{name}.gif" for name in ("left", "right")]
+    for steer, video in zip(("1", "-1"), videos):   # the video of each command
+        assert cli.main(["render", str(tmp_path / "run"), "-o", str(video), "--steer", steer,
+                         "--seconds", "0.3", "--size", "80x60", "--fps", "10"]) == 0
+    assert videos[0].read_bytes() != videos[1].read_bytes()

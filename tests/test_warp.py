@@ -161,8 +161,8 @@ print(json.dumps([[r.history["best"].tolist() for r in rs] for rs in (both, one)
 @needs_warp
 @pytest.mark.slow
 def test_a_warp_sweep_sharded_over_two_devices_equals_one_device():
-    env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=2",
-               JAX_PLATFORMS="cpu")
+    flags = f"{os.environ.get('XLA_FLAGS', '')} --xla_force_host_platform_device_count=2"
+    env = dict(os.environ, XLA_FLAGS=flags, JAX_PLATFORMS="cpu")
     tests = os.path.dirname(os.path.abspath(__file__))
     code = SHARDED_WARP.format(root=os.path.dirname(tests), tests=tests)
     p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env,
