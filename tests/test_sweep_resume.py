@@ -98,6 +98,9 @@ friction = [0.2, 0.5]
 """
 
 
+# 75 s of subprocesses: a sweep's resume is checked above, and a SIGKILL at a random moment
+# against the same checkpoint store by test_checkpoint's evolve runs
+@pytest.mark.slow
 def test_sigkilled_sweep_resumes_to_the_same_histories(tmp_path):
     import subprocess
     import sys
