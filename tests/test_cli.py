@@ -34,18 +34,18 @@ def test_compile_cache_makes_the_same_run(tmp_path):
     assert runs[0].best_fitness == runs[1].best_fitness
 
 
-def test_bad_config_is_one_line_exit_2():
-    p = _run("evolve", "--population", "1")
+def test_bad_config_is_one_line_exit_2(capsys):
+    p = _run("evolve", "--population", "1")     # the whole process: one line, no traceback
     assert p.returncode == 2
     assert p.stderr.strip().count("\n") == 0 and "population" in p.stderr
     assert "Traceback" not in p.stderr
-    p = _run("evolve", "--set", "frction=0.3")
-    assert p.returncode == 2 and "frction" in p.stderr
+    assert cli.main(["evolve", "--set", "frction=0.3"]) == 2    # the rest in this process
+    assert "frction" in capsys.readouterr().err
 
 
-def test_show_bad_result_dir(tmp_path):
-    p = _run("show", str(tmp_path))
-    assert p.returncode == 2 and "missing" in p.stderr
+def test_show_bad_result_dir(tmp_path, capsys):
+    assert cli.main(["show", str(tmp_path)]) == 2
+    assert "missing" in capsys.readouterr().err
 
 
 def test_cli_evolve_writes_result(tmp_path, capsys):
