@@ -11,8 +11,8 @@ os.environ.setdefault("JAX_PLATFORMS", "cpu")
 os.environ["MJX_QUAD_COMPILE_CACHE"] = "0"   # the CLI's own cache stays off; test_cli checks it
 
 # The suite is mostly compiles of tiny programs. XLA's CPU loop emitters (its fusion emitters
-# off) compile MJX's programs 1.3-1.6x faster and run them as fast at these sizes (a paper-sized
-# generation 12% slower, so the package keeps XLA's default: benchmarks/RESULTS.md, session 23).
+# off) compile MJX's programs 1.6x faster and run them about as fast at these sizes (a paper-sized
+# generation 5-12% slower, so the package keeps XLA's default: benchmarks/RESULTS.md, session 23).
 # Set in XLA_FLAGS, so every program and every test's subprocess gets it, once a subprocess shows
 # that this jaxlib knows the flag (an unknown XLA_FLAGS entry aborts a process).
 # MJX_QUAD_TEST_XLA_DEFAULTS=1 runs the suite under XLA's defaults.
@@ -24,8 +24,12 @@ def _with_fast_compile() -> None:
     if FAST_COMPILE in flags or os.environ.get("MJX_QUAD_TEST_XLA_DEFAULTS") == "1":
         return
     flags = f"{flags} {FAST_COMPILE}".strip()
-    probe = subprocess.run([sys.executable, "-c", "import jax.numpy as j; print(j.ones(2).sum())"],
-                           env=dict(os.environ, XLA_FLAGS=flags), capture_output=True, timeout=300)
+    try:
+        probe = subprocess.run([sys.executable, "-c", "import jax.numpy as j; j.ones(2).sum()"],
+                               env=dict(os.environ, XLA_FLAGS=flags), capture_output=True,
+                               timeout=300)
+    except subprocess.TimeoutExpired:   # XLA's defaults, then
+        return
     if probe.returncode == 0:
         os.environ["XLA_FLAGS"] = flags
 
