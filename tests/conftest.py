@@ -76,6 +76,13 @@ def crashing_states(mx, n: int, seed: int, warmstart: bool = False):
                                         **({"qacc_warmstart": 2 * v} if warmstart else {})))(qvel)
 
 
+def cpu_devices_env(n: int) -> dict:
+    """The environment of a subprocess with `n` host CPU devices, keeping this run's XLA_FLAGS
+    (the loop emitters above among them)."""
+    flags = f"{os.environ.get('XLA_FLAGS', '')} --xla_force_host_platform_device_count={n}"
+    return dict(os.environ, XLA_FLAGS=flags.strip(), JAX_PLATFORMS="cpu")
+
+
 def pytest_unconfigure(config):
     """The process that made the cache removes it at the end of the run."""
     if _OWN_CACHE:

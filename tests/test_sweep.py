@@ -2,7 +2,6 @@
 
 import dataclasses
 import json
-import os
 import subprocess
 import sys
 from pathlib import Path
@@ -15,7 +14,7 @@ from mjx_quad.sweep import evolve_runs, run_configs, sweep
 from mjx_quad.sweep_result import SweepResult, mean_ci95, plateau_generation
 from mjx_quad.sweep_spec import load_spec
 
-from conftest import TINY, run_notebook
+from conftest import TINY, cpu_devices_env, run_notebook
 
 ROOT = Path(__file__).resolve().parent.parent
 SEEDS = [3, 4]
@@ -68,8 +67,7 @@ print(json.dumps([r.history["best"].tolist() + r.history["mean"].tolist() for r 
 
 
 def test_sharded_over_four_devices_equals_unsharded(four_runs):
-    flags = f"{os.environ.get('XLA_FLAGS', '')} --xla_force_host_platform_device_count=4"
-    env = dict(os.environ, XLA_FLAGS=flags, JAX_PLATFORMS="cpu")
+    env = cpu_devices_env(4)
     code = SHARDED.format(root=str(ROOT), tests=str(ROOT / "tests"), seeds=SEEDS, grid=GRID)
     p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env,
                        timeout=600)

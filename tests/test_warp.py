@@ -18,7 +18,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from conftest import TINY
+from conftest import TINY, cpu_devices_env
 
 from mjx_quad import Config, Result, analysis, evolve, replay, rollout, sweep
 
@@ -161,8 +161,7 @@ print(json.dumps([[r.history["best"].tolist() for r in rs] for rs in (both, one)
 @needs_warp
 @pytest.mark.slow
 def test_a_warp_sweep_sharded_over_two_devices_equals_one_device():
-    flags = f"{os.environ.get('XLA_FLAGS', '')} --xla_force_host_platform_device_count=2"
-    env = dict(os.environ, XLA_FLAGS=flags, JAX_PLATFORMS="cpu")
+    env = cpu_devices_env(2)
     tests = os.path.dirname(os.path.abspath(__file__))
     code = SHARDED_WARP.format(root=os.path.dirname(tests), tests=tests)
     p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env,
