@@ -92,8 +92,6 @@ class Checkpoints:
     """The checkpoints of one run directory. Use as a context manager (or call `close`)."""
 
     def __init__(self, run_dir: str | os.PathLike, keep: int = 3):
-        import orbax.checkpoint as ocp
-
         if keep < 1:
             raise ValueError(f"keep={keep}: keep at least one checkpoint")
         self.run_dir = Path(run_dir)
@@ -101,11 +99,25 @@ class Checkpoints:
         if self.run_dir.exists() and not self.run_dir.is_dir():
             raise CheckpointError(f"run directory {self.run_dir} exists and is not a directory")
         self.root.mkdir(parents=True, exist_ok=True)
-        self._ocp = ocp
-        options = ocp.CheckpointManagerOptions(
-            max_to_keep=keep, create=True, cleanup_tmp_directories=True,
-            enable_async_checkpointing=False)
-        self._manager = ocp.CheckpointManager(self.root, options=options, item_names=ITEMS)
+        self._keep, self._opened = keep, None
+
+    @property
+    def _manager(self):
+        """orbax's manager, opened at the first save or restore: orbax's import and set-up take
+        about 0.8 s, which on a GPU then overlap the device's next chunk."""
+        if self._opened is None:
+            ocp = self._ocp
+            options = ocp.CheckpointManagerOptions(
+                max_to_keep=self._keep, create=True, cleanup_tmp_directories=True,
+                enable_async_checkpointing=False)
+            self._opened = ocp.CheckpointManager(self.root, options=options, item_names=ITEMS)
+        return self._opened
+
+    @property
+    def _ocp(self):
+        import orbax.checkpoint as ocp
+
+        return ocp
 
     def __enter__(self) -> "Checkpoints":
         return self
@@ -114,7 +126,8 @@ class Checkpoints:
         self.close()
 
     def close(self) -> None:
-        self._manager.close()
+        if self._opened is not None:
+            self._opened.close()
 
     def steps(self) -> list[int]:
         """Finished steps on disk, oldest first."""

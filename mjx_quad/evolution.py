@@ -140,7 +140,8 @@ def run_chunks(run: Callable, state, params, first: int, last: int,
     each. (With overlap, that includes any of the caller's work on the chunk before that
     outlasted the device's work on this one.)
 
-    With `overlap_s`, after a chunk that took less than that, the next chunk is handed to the
+    With `overlap_s`, after a chunk that ran on the device for less than that (its compile left
+    out), the next chunk is handed to the
     device before this one is yielded, so the caller's work on it (progress, a checkpoint: 0.4 s
     each on a GPU machine) overlaps the device's work instead of adding to it. The results are
     the same. A caller that stops then leaves one chunk running, which the process waits for
@@ -152,14 +153,17 @@ def run_chunks(run: Callable, state, params, first: int, last: int,
         if pending is None:
             t0 = time.perf_counter()
             pending = run(state, params)
+            t_run = time.perf_counter()   # the call returns once traced, compiled and handed over
             if dispatched is not None and c == first:
                 dispatched()
         (state, metrics), pending = pending, None
         _wait(metrics)
         metrics = jax.device_get(metrics)
         t1 = time.perf_counter()
-        if overlap_s is not None and t1 - t0 < overlap_s and c + 1 < last:
+        # the bound is on the device's time for a chunk, the first chunk's compile left out
+        if overlap_s is not None and t1 - t_run < overlap_s and c + 1 < last:
             pending = run(state, params)
+            t_run = time.perf_counter()
         yield c, state, metrics, t1 - t0
         t0 = t1
 

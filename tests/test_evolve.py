@@ -1,5 +1,6 @@
 
 import logging
+import time
 
 import jax
 import jax.numpy as jnp
@@ -59,7 +60,7 @@ def test_retrial_and_evaluate_check_their_arguments():
         Config(trial_seconds=2e7)
 
 
-def test_run_chunks_dispatch_order():
+def test_run_chunks_dispatch_order(monkeypatch):
     """`dispatched` (where `evolve` starts the re-trials' compile) runs once, after the first
     chunk's call returned and before the loop waits for it. Without `overlap_s` each chunk is
     dispatched after the one before it was handed out; with it (short chunks), before."""
@@ -80,6 +81,26 @@ def test_run_chunks_dispatch_order():
             assert state == c - 1 and float(metrics["m"]) == c - 2
         assert events == want, overlap
     assert list(evolve_mod.run_chunks(run, 0, None, 3, 3, overlap_s=60.0)) == []
+
+    # the bound is on the device's time: a first call that compiles for longer than it still
+    # overlaps the next chunk, and a chunk that runs for longer than it does not
+    def slow(state, params):
+        events.append(("run", state))
+        if state == 0:
+            time.sleep(0.3)                          # the first call's trace and compile
+        return state + 1, {"m": jnp.float32(state)}
+
+    def wait(metrics):                               # chunk 1 runs 0.3 s on the "device"
+        if float(metrics["m"]) == 1:
+            time.sleep(0.3)
+
+    monkeypatch.setattr(evolve_mod, "_wait", wait)
+    events = []
+    for c, _, _, dt in evolve_mod.run_chunks(slow, 0, None, 0, 3, overlap_s=0.2):
+        events.append(("chunk", c))
+        assert dt >= 0.3 if c < 2 else dt < 0.3
+    assert events == [("run", 0), ("run", 1), ("chunk", 0), ("chunk", 1), ("run", 2),
+                      ("chunk", 2)]
 
 
 def test_precompile_serves_the_later_call(caplog):
