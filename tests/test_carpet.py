@@ -74,11 +74,14 @@ def test_carpet_far_away_or_everywhere_is_one_floor():
         return np.asarray(out.distance)
 
     flat = distances(dataclasses.replace(scaled, friction=0.9))
-    # XLA compiles the carpet's program apart, so it may round apart (seen: 1 ulp, 7e-9 m)
+    # XLA compiles the carpet's program apart, so it may round apart, and this vigorous
+    # controller's chaos grows that (seen: 1 ulp, 7e-9 m; 4e-4 m on an AVX-512 CPU); the
+    # floor's own friction moves these trials 20 times as far
     np.testing.assert_allclose(
         distances(dataclasses.replace(scaled, carpet_at=-1e3, carpet_friction=0.9)), flat,
-        rtol=0, atol=1e-6)
+        rtol=0, atol=2e-3)
     assert np.abs(flat).max() > 1e-3
+    assert np.abs(distances(dataclasses.replace(scaled, friction=0.5)) - flat).max() > 0.04
     g = np.asarray(pop[0])
     pert = analysis.perturbations(jax.random.PRNGKey(5), 3, 0.05, friction=0.3)
     assert np.ptp(np.asarray(pert.friction_scale)) > 0.05
