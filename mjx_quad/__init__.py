@@ -2,9 +2,11 @@
 after K. Wiley, "Observations on the Evolution of Neural Networks for the Control of a Simulated
 Quadruped Robot".
 
-Importing this package makes XLA's GPU kernels deterministic (`--xla_gpu_deterministic_ops=true`)
-unless `MJX_QUAD_DETERMINISTIC=0` is set, because the flag must be in place before JAX starts its
-backend. It has no effect on CPU.
+Importing this package is light: JAX and MJX load with the first module that needs them
+(`evolve`, `evaluate` and `retrial` here load at first use), so the command line answers
+`--help` and bad options at once. It makes XLA's GPU kernels deterministic
+(`--xla_gpu_deterministic_ops=true`) unless `MJX_QUAD_DETERMINISTIC=0` is set, because the flag
+must be in place before JAX starts its backend. It has no effect on CPU.
 """
 
 import os as _os
@@ -26,9 +28,6 @@ if (_os.name == "posix" and _os.uname().sysname == "Linux" and "MUJOCO_GL" not i
     elif _cu.find_library("OSMesa"):
         _os.environ["MUJOCO_GL"] = "osmesa"
 
-import contextlib as _contextlib  # noqa: E402
-import io as _io  # noqa: E402
-
 # MJX_QUAD_WARP_DETERMINISTIC=1: Warp's run-to-run deterministic atomics for MJX-Warp's kernels,
 # which take the mode when their modules are created, at MJX's import (experimental; see README).
 _warp_det = _os.environ.get("MJX_QUAD_WARP_DETERMINISTIC", "").strip()
@@ -48,14 +47,19 @@ if _warp_det == "1":
 
     _wp.config.deterministic = _wp.DeterministicMode.RUN_TO_RUN
 
-# MJX prints "Failed to import warp" on import when its optional Warp backend is absent.
-with _contextlib.redirect_stdout(_io.StringIO()):
-    from mujoco import mjx as _mjx  # noqa: E402,F401
-
 from mjx_quad.config import Config, ConfigError, preset  # noqa: E402
-from mjx_quad.evolution import evaluate, evolve, retrial  # noqa: E402
 from mjx_quad.result import Result, ResultError  # noqa: E402
 
 __all__ = ["Config", "ConfigError", "Result", "ResultError", "evaluate", "evolve", "preset",
            "retrial"]
 __version__ = "0.1.0"
+
+_LAZY = ("evaluate", "evolve", "retrial")   # they need JAX and MJX: imported at first use
+
+
+def __getattr__(name: str):
+    if name in _LAZY:
+        from mjx_quad import evolution
+
+        return getattr(evolution, name)
+    raise AttributeError(f"module 'mjx_quad' has no attribute {name!r}")

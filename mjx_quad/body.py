@@ -24,6 +24,7 @@ import mujoco
 import numpy as np
 
 from mjx_quad import terrain as terrain_lib
+from mjx_quad.errors import AssetError
 from mjx_quad.pytree import pytree_dataclass
 
 ASSET = Path(__file__).resolve().parent.parent / "assets" / "quadruped.xml"
@@ -40,10 +41,6 @@ GRAVITY = 9.81
 LIMB_LENGTH = 0.18            # thigh + shin (m), the "limb length" input
 STAND_HEIGHT = 0.218          # torso centre height, legs straight down, feet on the floor
 FOLDED_HEIGHT = 0.045         # torso centre height, legs folded flat alongside the body
-
-
-class AssetError(ValueError):
-    """The MJCF file is missing, malformed, or lacks names the code needs."""
 
 
 def load_mj_model(path: str | os.PathLike | None = None, terrain: str = "flat") -> mujoco.MjModel:

@@ -34,16 +34,13 @@ import jax
 import numpy as np
 
 from mjx_quad.config import ADDED_FIELDS
+from mjx_quad.errors import CheckpointError, Interrupted  # noqa: F401  (raised from here)
 
 FORMAT = 1
 SUBDIR = "checkpoints"
 QUARANTINE = "checkpoints-unreadable"
 ITEMS = ("state", "history", "meta")
 MANIFEST = "files.json"
-
-
-class CheckpointError(ValueError):
-    """No usable checkpoint, or one that does not belong to the run being resumed."""
 
 
 @dataclasses.dataclass
@@ -343,15 +340,6 @@ def digest(tree: Any) -> str:
 def _short(e: BaseException) -> str:
     text = " ".join(str(e).split()) or type(e).__name__
     return text if len(text) <= 200 else text[:197] + "..."
-
-
-class Interrupted(KeyboardInterrupt):
-    """A run stopped by SIGINT/SIGTERM at a chunk boundary, after saving a checkpoint."""
-
-    def __init__(self, step: int, run_dir: Path, signal_name: str = "SIGINT"):
-        super().__init__(f"{signal_name}: stopped after generation {step}; checkpoint saved in "
-                         f"{run_dir}")
-        self.step, self.run_dir, self.signal_name = step, Path(run_dir), signal_name
 
 
 class StopOnSignal:

@@ -13,10 +13,9 @@ import sys
 import time
 from pathlib import Path
 
-from mjx_quad.body import AssetError
-from mjx_quad.checkpoint import CheckpointError, Interrupted
-from mjx_quad.config import PRESETS, ConfigError, MissingPackageError, preset
-from mjx_quad.result import ResultError
+from mjx_quad.config import PRESETS, preset
+from mjx_quad.errors import (AssetError, CheckpointError, ConfigError, Interrupted,
+                             MissingPackageError, ResultError)
 
 DEFAULT_PRESET = "demo"
 
@@ -127,9 +126,9 @@ def _config(args, base=None):
 
 
 def _evolve(args) -> int:
-    from mjx_quad import checkpoint
     from mjx_quad.config import RESUME_FREE, Config
     if args.resume:
+        from mjx_quad import checkpoint
         args.resume = str(checkpoint.resolve_run_dir(args.resume))
         saved = Config.from_dict(checkpoint.read_config(args.resume))
         cfg = _config(args, base=saved)
@@ -141,7 +140,8 @@ def _evolve(args) -> int:
         out = Path(args.out or args.resume)
         what = f"resuming {args.resume}"
     else:
-        cfg = _config(args)
+        cfg = _config(args)   # a bad option's error before JAX loads (with the checkpoints)
+        from mjx_quad import checkpoint
         out = Path(args.out or f"runs/{args.preset or DEFAULT_PRESET}-s{cfg.seed}-"
                                f"{time.strftime('%Y%m%d-%H%M%S')}")
         if out.exists() and not out.is_dir():
@@ -331,9 +331,14 @@ def compile_cache() -> str | None:
         print(f"mjx-quad: warning: no compilation cache ({e}); set {CACHE_ENV}=0 to silence",
               file=sys.stderr)
         return None
-    import jax
-    jax.config.update("jax_compilation_cache_dir", str(path))
-    jax.config.update("jax_persistent_cache_min_compile_time_secs", 2.0)
+    settings = {"jax_compilation_cache_dir": str(path),
+                "jax_persistent_cache_min_compile_time_secs": 2.0}
+    if "jax" in sys.modules:
+        import jax
+        for k, v in settings.items():
+            jax.config.update(k, v)
+    else:   # JAX reads them when it is imported (not yet, so that a usage error comes at once)
+        os.environ.update({k.upper(): str(v) for k, v in settings.items()})
     return str(path)
 
 

@@ -14,6 +14,7 @@ import math
 from typing import Any
 
 from mjx_quad import inputs as inputs_lib
+from mjx_quad.errors import ConfigError, MissingPackageError  # noqa: F401  (raised from here)
 
 TASKS = ("walk", "stand", "turn")
 SYMMETRIES = ("two_networks", "single", "shared_outputs")
@@ -24,15 +25,6 @@ TERRAINS = ("flat", "rough")
 ROUGH_HEIGHT = 0.02         # Config.rough_height's default (m)
 ROUGH_MAX = 0.1             # its largest value: the height field's elevation scale (terrain.py)
 PITCH_RANGE = (-0.45, 0.45)  # supported slopes (rise over run); the paper used -0.3 .. 0.2
-
-
-class ConfigError(ValueError):
-    """An invalid configuration value; the message names the field, the value and what is allowed."""
-
-
-class MissingPackageError(ImportError):
-    """A config asks for an optional package that is not installed; the message says what to
-    install."""
 
 
 def _fail(field: str, value: Any, allowed: str) -> None:

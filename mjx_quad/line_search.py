@@ -22,7 +22,8 @@ from __future__ import annotations
 
 import jax.numpy as jnp
 import mujoco
-from mujoco import mjx
+
+from mjx_quad.mjx_import import mjx
 
 _MINVAL = mujoco.mjMINVAL
 

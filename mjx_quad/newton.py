@@ -32,7 +32,8 @@ import functools
 import jax
 import jax.numpy as jnp
 import mujoco
-from mujoco import mjx
+
+from mjx_quad.mjx_import import mjx
 
 _MIN_BLOCK = 16   # Triton's dot wants each dimension at least 16
 _MINVAL = mujoco.mjMINVAL

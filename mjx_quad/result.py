@@ -15,13 +15,10 @@ from typing import Any
 import numpy as np
 
 from mjx_quad.config import Config
+from mjx_quad.errors import ResultError
 
 ARRAYS = ("best_genome", "best_population", "best_trial_key", "final_population",
           "final_fitness", "final_trial_key")
-
-
-class ResultError(ValueError):
-    """A saved result that is missing, corrupt or does not match its config."""
 
 
 @dataclasses.dataclass

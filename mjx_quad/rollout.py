@@ -26,10 +26,10 @@ import warnings
 
 import jax
 import jax.numpy as jnp
-from mujoco import mjx
 
 from mjx_quad import body, policy, solver_loop, terrain
 from mjx_quad.config import TIMESTEP, MissingPackageError
+from mjx_quad.mjx_import import mjx
 from mjx_quad.pytree import pytree_dataclass
 
 

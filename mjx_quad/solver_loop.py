@@ -39,11 +39,11 @@ from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
-from mujoco import mjx
 
 from mjx_quad import line_search as exact_ls
 from mjx_quad import newton, static_sums, tracing
 from mjx_quad.config import LINE_SEARCHES
+from mjx_quad.mjx_import import mjx
 
 _state = tracing.Settings(trips=None, straight=False, exact=False, fused=None)
 _ZOOM = None   # MJX's own line search, once installed

@@ -39,6 +39,15 @@ def test_bad_config_is_one_line_exit_2(capsys):
     assert p.returncode == 2
     assert p.stderr.strip().count("\n") == 0 and "population" in p.stderr
     assert "Traceback" not in p.stderr
+    # bad options and values are answered before JAX and MuJoCo load (in well under a second)
+    for argv in (["evolve", "--population", "1"], ["evolve", "--bogus"], ["--help"]):
+        code = ("import sys; from mjx_quad import cli\ntry: rc = cli.main(%r)\n"
+                "except SystemExit as e: rc = e.code\n"
+                "print(rc, *(m in sys.modules for m in ('jax', 'mujoco')))" % argv)
+        p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                           timeout=300)
+        assert p.stdout.split()[-3:] == ["0" if argv == ["--help"] else "2", "False", "False"], \
+            (argv, p.stdout, p.stderr)
     assert cli.main(["evolve", "--set", "frction=0.3"]) == 2    # the rest in this process
     assert "frction" in capsys.readouterr().err
 
