@@ -78,9 +78,10 @@ def main(argv: list[str]) -> int:
     EVENTS.append(("interpreter start-up", 0.0, now()))
     timed_import("jax")
     timed_import("mujoco")
-    timed_import("mjx_quad")        # MJX, the config, the evolve loop
+    timed_import("mjx_quad.mjx_import")   # MJX
+    evolution = timed_import("mjx_quad.evolution")
     cli = timed_import("mjx_quad.cli")
-    from mjx_quad import checkpoint, evolution, result
+    from mjx_quad import checkpoint, result
 
     wrap(evolution, "params_from_config", "params (the backend starts on its first array)")
     wrap(evolution, "_default_model", "the MJX model")
