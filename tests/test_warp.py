@@ -72,7 +72,7 @@ def test_on_a_gpu_warp_warns_it_is_not_deterministic_and_refuses_jax_graphs(monk
 @needs_warp
 def test_the_warp_deterministic_switch_reaches_mjx_warps_kernel_modules():
     """The mode must be set before MJX's import creates the modules; checked in a fresh process."""
-    code = ("import mjx_quad, warp; from warp._src.context import user_modules as u; "
+    code = ("import mjx_quad.evolution, warp; from warp._src.context import user_modules as u; "
             "modes = {int(m.options['deterministic']) for n, m in u.items() if 'mujoco_warp' in n}; "
             "print(len([n for n in u if 'mujoco_warp' in n]), sorted(modes))")
     env = dict(os.environ, MJX_QUAD_WARP_DETERMINISTIC="1")
