@@ -66,15 +66,25 @@ class GAState:
 
 
 def init_state(cfg: Config, key=None) -> GAState:
+    """The state before generation 0 (a random population, nothing scored yet), from the run's
+    seed or `key`. One compiled program per population shape: as eager operations, each of its
+    steps was a compile of its own (about 1 s in a fresh CPU process)."""
     key = jax.random.PRNGKey(cfg.seed) if key is None else key
-    key, k_init = jax.random.split(key)
-    pop = ga.init_population(cfg, k_init)
-    n = cfg.population
-    return GAState(population=pop, carried_fitness=jnp.zeros(n), carried=jnp.zeros(n, bool),
-                   key=key, generation=jnp.int32(0), best_genome=pop[0],
-                   best_fitness=jnp.float32(-1.0), best_generation=jnp.int32(-1),
-                   best_index=jnp.int32(0), best_population=pop, best_trial_key=key,
-                   last_population=pop, last_fitness=jnp.zeros(n), last_trial_key=key)
+    return _init_program(cfg.population, cfg.num_weights)(key, *ga.init_ranges(cfg))
+
+
+@functools.lru_cache(maxsize=16)
+def _init_program(n: int, num_weights: int):
+    def init(key, scale, lo, hi):
+        key, k_init = jax.random.split(key)
+        pop = ga.random_genomes(k_init, n, num_weights, scale, lo, hi)
+        return GAState(population=pop, carried_fitness=jnp.zeros(n), carried=jnp.zeros(n, bool),
+                       key=key, generation=jnp.int32(0), best_genome=pop[0],
+                       best_fitness=jnp.float32(-1.0), best_generation=jnp.int32(-1),
+                       best_index=jnp.int32(0), best_population=pop, best_trial_key=key,
+                       last_population=pop, last_fitness=jnp.zeros(n), last_trial_key=key)
+
+    return jax.jit(init)   # not `xla.jit`: its compile options are refused inside another jit
 
 
 def make_generation(cfg: Config, mx) -> Callable:

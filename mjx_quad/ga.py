@@ -31,15 +31,25 @@ def params_from_config(cfg) -> GAParams:
 def init_population(cfg, key) -> jax.Array:
     """(population, genome_size) random genomes: input weights uniform in +-init_weight_scale,
     output weights uniform in +-init_output_scale, period uniform in init_period, offsets in [0,1)."""
-    kw, kp, ko = jax.random.split(key, 3)
-    n, g = cfg.population, cfg.genome_size
+    return random_genomes(key, cfg.population, cfg.num_weights, *init_ranges(cfg))
+
+
+def init_ranges(cfg) -> tuple[np.ndarray, np.float32, np.float32]:
+    """The config's initial ranges as arrays: (genome_size,) weight scales and the period's
+    bounds (so that one compiled `random_genomes` serves any scales)."""
     scale = np.where(policy.output_weight_mask(cfg), cfg.init_output_scale, cfg.init_weight_scale)
-    w = jax.random.uniform(kw, (n, g), minval=-1.0, maxval=1.0) * jnp.asarray(scale, jnp.float32)
     lo, hi = cfg.init_period
+    return scale.astype(np.float32), np.float32(lo), np.float32(hi)
+
+
+def random_genomes(key, n: int, num_weights: int, scale, lo, hi) -> jax.Array:
+    """`init_population` with the config's ranges as arguments (`init_ranges`)."""
+    kw, kp, ko = jax.random.split(key, 3)
+    w = jax.random.uniform(kw, (n, scale.shape[0]), minval=-1.0, maxval=1.0) * scale
     period = jax.random.uniform(kp, (n,), minval=lo, maxval=hi)
     offsets = jax.random.uniform(ko, (n, 2))
-    w = w.at[:, cfg.num_weights].set(period)
-    return w.at[:, cfg.num_weights + 1:].set(offsets)
+    w = w.at[:, num_weights].set(period)
+    return w.at[:, num_weights + 1:].set(offsets)
 
 
 def selection_probabilities(fitness: jax.Array) -> jax.Array:
