@@ -36,6 +36,7 @@ CONTACT_GEOMS = ("torso", "head") + FEET + tuple(f"{leg}_shin" for leg in LEGS)
 ROOT_BODY = "torso"
 ROOT_JOINT = "root"
 FLOOR = "floor"
+HEAD = "head"
 SENSORS = ("torso_quat",)
 GRAVITY = 9.81
 LIMB_LENGTH = 0.18            # thigh + shin (m), the "limb length" input
@@ -43,21 +44,30 @@ STAND_HEIGHT = 0.218          # torso centre height, legs straight down, feet on
 FOLDED_HEIGHT = 0.045         # torso centre height, legs folded flat alongside the body
 
 
-def load_mj_model(path: str | os.PathLike | None = None, terrain: str = "flat") -> mujoco.MjModel:
+def load_mj_model(path: str | os.PathLike | None = None, terrain: str = "flat",
+                  head_mass: float | None = None) -> mujoco.MjModel:
     """Load the MJCF body and check that every joint, actuator, geom, pair and sensor exists.
-    With `terrain="rough"`, the floor's contact pairs are moved onto rough ground (`terrain`)."""
+    With `terrain="rough"`, the floor's contact pairs are moved onto rough ground (`terrain`).
+    With `head_mass`, the head geom weighs that (kg): MuJoCo's compiler then derives the torso's
+    mass, centre of mass and inertia, and every constant that depends on them, as for the asset."""
     path = Path(path) if path is not None else ASSET
     if not path.is_file():
         raise AssetError(f"MJCF file not found: {path}")
+    if terrain not in ("flat", "rough"):
+        raise AssetError(f"terrain={terrain!r}: 'flat' or 'rough'")
     try:
-        if terrain == "flat":
+        if terrain == "flat" and head_mass is None:
             m = mujoco.MjModel.from_xml_path(str(path))
-        elif terrain == "rough":
-            spec = mujoco.MjSpec.from_file(str(path))
-            terrain_lib.add_to(spec, FLOOR)
-            m = spec.compile()
         else:
-            raise AssetError(f"terrain={terrain!r}: 'flat' or 'rough'")
+            spec = mujoco.MjSpec.from_file(str(path))
+            if head_mass is not None:
+                head = spec.geom(HEAD)
+                if head is None:
+                    raise AssetError(f"MJCF {path} has no geom '{HEAD}' to give head_mass")
+                head.mass = float(head_mass)
+            if terrain == "rough":
+                terrain_lib.add_to(spec, FLOOR)
+            m = spec.compile()
     except AssetError:
         raise
     except Exception as e:  # mujoco raises ValueError with the parser's message
@@ -85,6 +95,11 @@ def load_mj_model(path: str | os.PathLike | None = None, terrain: str = "flat") 
         if mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, name) not in paired:
             raise AssetError(f"MJCF {path}: geom '{name}' needs a <pair> with '{FLOOR}'")
     return m
+
+
+def load_for(cfg) -> mujoco.MjModel:
+    """`load_mj_model` of the package's asset for a config (its terrain and head)."""
+    return load_mj_model(terrain=cfg.terrain, head_mass=cfg.head_mass)
 
 
 def has_rough_ground(m) -> bool:

@@ -204,14 +204,16 @@ def _show(args) -> int:
 
 
 def world(c) -> str:
-    """The physical setting of a run in one line: floor, slope, joints, any rough ground and
-    any carpet."""
+    """The physical setting of a run in one line: floor, slope, joints, any rough ground, any
+    carpet and any other head."""
     line = (f"floor friction {c.friction:g}, pitch {c.pitch:g}, joint strength "
             f"{c.joint_strength:g} N m")
     if c.terrain == "rough":
         line += f", rough ground (bumps up to {c.rough_height:g} m)"
     if c.carpet_at is not None:
         line += f", carpet of friction {c.carpet_friction:g} from x = {c.carpet_at:g} m"
+    if c.head_mass is not None:
+        line += f", head of {c.head_mass:g} kg (the asset's 0.5)"
     return line
 
 

@@ -23,6 +23,7 @@ LINE_SEARCHES = ("zoom", "exact")
 CARPET_FRICTION = 0.6       # Config.carpet_friction's default
 TERRAINS = ("flat", "rough")
 ROUGH_HEIGHT = 0.02         # Config.rough_height's default (m)
+HEAD_MAX = 5.0              # kg, twice the whole robot's 2.35 kg: a bound on head_mass
 ROUGH_MAX = 0.1             # its largest value: the height field's elevation scale (terrain.py)
 PITCH_RANGE = (-0.45, 0.45)  # supported slopes (rise over run); the paper used -0.3 .. 0.2
 
@@ -73,6 +74,8 @@ class Config:
     terrain: str = "flat"                # "flat" (the paper's floor) or "rough": random bumps,
                                          # new for each trial (mjx_quad.terrain; future work)
     rough_height: float = ROUGH_HEIGHT   # m: the bumps' heights are uniform in [0, this]
+    head_mass: float | None = None       # kg of the head (a morphology knob, the paper's future
+                                         # work); None: the asset's 0.5 kg, as in the paper
     solver_iterations: int = 4
     ls_iterations: int = 6
     unroll: int = 1                      # time steps per iteration of the trial's lax.scan
@@ -186,7 +189,7 @@ class Config:
 # implies, so that older runs still resume.
 ADDED_FIELDS = {"impl": "jax", "unroll_solver": None, "line_search": "zoom", "fused_newton": False,
                 "static_sums": False, "carpet_at": None, "carpet_friction": CARPET_FRICTION,
-                "terrain": "flat", "rough_height": ROUGH_HEIGHT}
+                "terrain": "flat", "rough_height": ROUGH_HEIGHT, "head_mass": None}
 
 # Fields that do not change what a run computes: a resumed run may set them differently.
 RESUME_FREE = ("checkpoint_every", "keep_checkpoints")
@@ -284,6 +287,8 @@ def _validate(c: Config) -> None:
     if c.terrain == "flat" and c.rough_height != ROUGH_HEIGHT:
         _fail("rough_height", c.rough_height,
               f"left at {ROUGH_HEIGHT} with terrain='flat' (set terrain='rough' for bumps)")
+    if c.head_mass is not None and (not _is_num(c.head_mass) or not 0 < c.head_mass <= HEAD_MAX):
+        _fail("head_mass", c.head_mass, f"None (the asset's head) or a mass in (0, {HEAD_MAX}] kg")
     for name in ("init_period", "period_bounds"):
         v = getattr(c, name)
         if (not isinstance(v, tuple) or len(v) != 2 or not all(_is_num(x) for x in v)

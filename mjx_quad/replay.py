@@ -274,7 +274,7 @@ def _ground(seed, rough_height) -> np.ndarray:
 def _native(cfg, genomes: np.ndarray, pert: rollout.Perturbation, phys: body.Physics,
             record: bool) -> dict[str, np.ndarray]:
     """K native trials stepped in lockstep; the policy of all K is one jitted call a step."""
-    base = body.configure(body.load_mj_model(terrain=cfg.terrain), cfg)
+    base = body.configure(body.load_for(cfg), cfg)
     models = [body.apply_physics_native(base, phys, float(s)) for s in pert.friction_scale]
     grounds = [None] * len(models)
     if cfg.terrain == "rough":
@@ -381,7 +381,7 @@ def _mjx_fn(cfg, record: bool):
 def _mjx_fn_for(cfg, record: bool):
     from mjx_quad import evolution   # its compiled-model cache, shared with evolve()
     mx = evolution._default_model(cfg)
-    legs = _legs(body.load_mj_model(terrain=cfg.terrain))
+    legs = _legs(body.load_for(cfg))
     legs = _Legs(feet=legs.feet, shins=legs.shins,
                  **{f: legs.__dict__[f].astype(np.float32)
                     for f in ("foot_radius", "shin_radius", "shin_half")})

@@ -28,7 +28,7 @@ import jax
 import jax.numpy as jnp
 
 from mjx_quad import body, policy, solver_loop, terrain
-from mjx_quad.config import TIMESTEP, MissingPackageError
+from mjx_quad.config import TIMESTEP, ConfigError, MissingPackageError
 from mjx_quad.mjx_import import mjx
 from mjx_quad.pytree import pytree_dataclass
 
@@ -150,8 +150,11 @@ def _warp_graph_mode(on_gpu: bool):
 def make_mjx_model(cfg, mj_model=None):
     """The config's MJX model (solver settings and `cfg.impl` applied), from the default asset if
     not given."""
-    m = body.configure(mj_model if mj_model is not None else body.load_mj_model(terrain=cfg.terrain),
-                       cfg)
+    if mj_model is not None and cfg.head_mass is not None:
+        raise ConfigError(f"Config.head_mass={cfg.head_mass!r} reshapes the package's asset; "
+                          "a model of your own carries its head's mass in its MJCF (leave "
+                          "head_mass None)")
+    m = body.configure(mj_model if mj_model is not None else body.load_for(cfg), cfg)
     if cfg.impl == "jax":
         return mjx.put_model(m)
     if importlib.util.find_spec("warp") is None:

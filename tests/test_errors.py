@@ -98,6 +98,8 @@ INVALID = {
     # on the default flat terrain, any bump height but the default is refused, not silently unused
     "rough_height": st.one_of(_bad_nonneg, st.floats(0.1000001, 10),
                               st.floats(0, 0.1).filter(lambda v: v != 0.02)),
+    "head_mass": st.one_of(st.floats(-1e6, 0.0), st.floats(5.0000001, 1e6), st.just(math.nan),
+                           st.just(math.inf), st.booleans(), st.text(max_size=3)),
     "trial_seconds": st.one_of(_bad_pos, st.floats(1e-9, 0.0024)),   # under one 5 ms time step
     "pitch": st.one_of(st.floats(0.4500001, 100), st.floats(-100, -0.4500001), st.just(math.inf)),
     "init_period": st.one_of(st.tuples(st.floats(1.3, 3.9), st.floats(0.1, 1.2)).filter(lambda t: t[0] > t[1]),

@@ -129,7 +129,8 @@ def test_shape_fields_become_separate_programs(four_runs):
         sweep(TINY, {"frictoin": [0.1]}, seeds=[0], progress=None)
 
 
-@pytest.mark.parametrize("name", ["friction", "pitch", "strength", "inputs", "standing", "carpet", "rough"])
+@pytest.mark.parametrize("name", ["friction", "pitch", "strength", "inputs", "standing", "carpet", "rough",
+                                  "head"])
 def test_sweep_files_load(name):
     full = load_spec(ROOT / "sweeps" / f"{name}.toml")
     tiny = load_spec(ROOT / "sweeps" / f"{name}.toml", tiny=True)
