@@ -11,7 +11,6 @@ so the run is the same run (the same programs and history).
 """
 
 import functools
-import os
 import sys
 import time
 from pathlib import Path
@@ -19,17 +18,9 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
+from mjx_quad import cli  # noqa: E402  (light: no JAX, no MuJoCo)
 
-def process_age_s() -> float:
-    """Seconds since this process started (Linux's /proc)."""
-    with open("/proc/self/stat") as f:
-        start_ticks = int(f.read().rsplit(")", 1)[1].split()[19])
-    with open("/proc/uptime") as f:
-        uptime = float(f.read().split()[0])
-    return uptime - start_ticks / os.sysconf("SC_CLK_TCK")
-
-
-_OFFSET = process_age_s() - time.perf_counter()   # perf_counter -> seconds since the start
+_OFFSET = cli._process_age_s() - time.perf_counter()   # perf_counter -> seconds since the start
 EVENTS: list[tuple[str, float, float]] = []       # (step, start, length)
 
 
@@ -75,12 +66,11 @@ def wrap_chunks(evolution) -> None:
 
 
 def main(argv: list[str]) -> int:
-    EVENTS.append(("interpreter start-up", 0.0, now()))
+    EVENTS.append(("interpreter start-up and the package's light import", 0.0, now()))
     timed_import("jax")
     timed_import("mujoco")
     timed_import("mjx_quad.mjx_import")   # MJX
     evolution = timed_import("mjx_quad.evolution")
-    cli = timed_import("mjx_quad.cli")
     from mjx_quad import checkpoint, result
 
     wrap(evolution, "params_from_config", "params (the backend starts on its first array)")

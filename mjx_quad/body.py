@@ -32,11 +32,11 @@ LEGS = ("fl", "fr", "rl", "rr")                      # front-left, front-right, 
 JOINTS = tuple(f"{leg}_{j}" for leg in LEGS for j in ("hip", "knee"))   # qpos order after root
 ACTUATORS = JOINTS
 FEET = tuple(f"{leg}_foot" for leg in LEGS)
-CONTACT_GEOMS = ("torso", "head") + FEET + tuple(f"{leg}_shin" for leg in LEGS)
+HEAD = "head"                                        # the head geom (`load_mj_model(head_mass=)`)
+CONTACT_GEOMS = ("torso", HEAD) + FEET + tuple(f"{leg}_shin" for leg in LEGS)
 ROOT_BODY = "torso"
 ROOT_JOINT = "root"
 FLOOR = "floor"
-HEAD = "head"
 SENSORS = ("torso_quat",)
 GRAVITY = 9.81
 LIMB_LENGTH = 0.18            # thigh + shin (m), the "limb length" input
