@@ -23,7 +23,7 @@ from pathlib import Path
 import jax
 import numpy as np
 
-from mjx_quad import evolution, gait, plots, replay, rollout
+from mjx_quad import evolution, gait, plots, policy, replay, rollout
 from mjx_quad.config import CARPET_FRICTION, ROUGH_HEIGHT, TIMESTEP
 from mjx_quad.result import write_atomic
 
@@ -90,8 +90,9 @@ def _experiment_perturbations(cfg, n: int, angle: float | None, key) -> rollout.
 
 def period_experiment(cfg, genome, factors=PERIOD_FACTORS, engine: str = "native", n: int = 8,
                       angle: float | None = None, key=None) -> np.ndarray:
-    """(len(factors), n) distances with the period gene scaled by each factor, each on the same
-    n perturbed re-trials (the paper: a walker with a changed period stops walking)."""
+    """(len(factors), n) distances with the period gene (the neural rhythm: tau) scaled by each
+    factor, each on the same n perturbed re-trials (the paper: a walker with a changed period
+    stops walking)."""
     pert = _experiment_perturbations(cfg, n, angle, key)
     g = np.asarray(genome, np.float32)
     out = []
@@ -193,7 +194,9 @@ def analyze(result, out_dir: str | os.PathLike, engine: str = "native",
         say(f"re-trials turned as asked: left {turns['retrials_left_rad']:+.2f} rad, right "
             f"{turns['retrials_right_rad']:+.2f} rad (means of {len(d[0::2])} and {len(d[1::2])})")
     periods = period_experiment(cfg, genome, engine=engine, n=period_n)
-    plots.period_experiment(PERIOD_FACTORS, periods, out / "period_experiment.png", unit=unit)
+    genes = policy.RHYTHM_GENES[cfg.rhythm]
+    plots.period_experiment(PERIOD_FACTORS, periods, out / "period_experiment.png", unit=unit,
+                            gene=genes[0])
     at, own, carpet = carpet_experiment(cfg, genome, engine=engine, n=period_n)
     plots.carpet_experiment(CARPET_FRICTIONS, carpet, at, cfg.friction, own,
                             out / "carpet_experiment.png", unit=unit)
@@ -204,7 +207,7 @@ def analyze(result, out_dir: str | os.PathLike, engine: str = "native",
                            else None, out / "rough_experiment.png", unit=unit)
     say("rough ground: " + ", ".join(f"{h:g} m: {d:+.2f} {unit}"
                                      for h, d in zip(ROUGH_HEIGHTS, rough.mean(1))))
-    plots.gene_drift(result.history["best_genome"], out / "gene_drift.png")
+    plots.gene_drift(result.history["best_genome"], out / "gene_drift.png", cfg.rhythm)
     plots.fitness(result.history, out / "fitness.png")
     engines = engine_comparison(cfg, genome, n=n, engines=tuple(compare)) if compare else {}
     if engines:
@@ -228,23 +231,25 @@ def analyze(result, out_dir: str | os.PathLike, engine: str = "native",
                               "own_floor_mean": float(own.mean())},
         "rough_experiment": {"heights": list(ROUGH_HEIGHTS), "mean": rough.mean(1).tolist(),
                              "distances": rough.tolist(), "flat_mean": float(flat.mean())},
-        "oscillator_genes": dict(zip(plots.OSC_GENES, genome[-3:].tolist())),
-        "founder": founder_stats(result.history["best_genome"]),
+        "oscillator_genes": dict(zip(genes, genome[-3:].tolist())),
+        "founder": founder_stats(result.history["best_genome"], cfg.rhythm),
     }
     write_atomic(out / "summary.json", json.dumps(summary, indent=2, default=_json))
     return summary
 
 
-def founder_stats(history: np.ndarray) -> dict:
-    """How much the best genome's oscillator genes move after the first fifth of the run: the
+def founder_stats(history: np.ndarray, rhythm: str = "square") -> dict:
+    """How much the best genome's rhythm genes move after the first fifth of the run: the
     period's standard deviation (s) and the two phase offsets' circular one (fractions of a
-    period: the offsets wrap at 1, so 0.99 and 0.01 are 0.02 apart), and how many generations
-    changed any of them."""
+    period: the offsets wrap at 1, so 0.99 and 0.01 are 0.02 apart), or (neural rhythm) the
+    standard deviations of tau and the two couplings; and how many generations changed any."""
     h = np.asarray(history)
     start = max(1, len(h) // 5)
     late = h[start:, -3:]
     spread = [0.0] * 3
-    if len(late):
+    if len(late) and rhythm == "neural":
+        spread = [float(late[:, k].std()) for k in range(3)]
+    elif len(late):
         spread = [float(late[:, 0].std())] + [circular_std(late[:, k]) for k in (1, 2)]
     return {"from_generation": int(start), "oscillator_std_after": spread,
             "oscillator_changes": int(np.sum(np.any(np.diff(h[:, -3:], axis=0) != 0, axis=1)))}

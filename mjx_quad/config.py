@@ -18,6 +18,8 @@ from mjx_quad.errors import ConfigError, MissingPackageError  # noqa: F401  (rai
 
 TASKS = ("walk", "stand", "turn")
 SYMMETRIES = ("two_networks", "single", "shared_outputs")
+RHYTHMS = ("square", "neural")
+TAU_MIN = 0.01              # s: tau_bounds' floor, two time steps, where Euler's leak stays stable
 IMPLS = ("jax", "warp")
 LINE_SEARCHES = ("zoom", "exact")
 CARPET_FRICTION = 0.6       # Config.carpet_friction's default
@@ -62,6 +64,12 @@ class Config:
     inputs: str | tuple[str, ...] = "minimal"
     hidden: int | None = None            # None: the preset's size (4 minimal, 6 full)
     symmetry: str = "two_networks"
+    rhythm: str = "square"               # "square": the paper's imposed oscillator input (period
+                                         # and phase genes); "neural": none, each leg network's
+                                         # hidden layer is a coupled recurrent network that must
+                                         # make its own rhythm (a neural CPG; future work)
+    init_tau: tuple[float, float] = (0.05, 0.2)     # neural rhythm: time constant (s), uniform
+    tau_bounds: tuple[float, float] = (0.02, 2.0)   # mutation keeps it inside
     max_joint_speed: float = 6.0         # rad/s for a network output of +-1
     # body and world
     friction: float = 0.2
@@ -133,11 +141,14 @@ class Config:
     @property
     def num_weights(self) -> int:
         per_net = self.num_inputs * self.hidden_size + self.hidden_size * self.num_outputs
+        if self.rhythm == "neural":
+            per_net += self.hidden_size ** 2     # the recurrent weights
         return self.num_networks * per_net
 
     @property
     def genome_size(self) -> int:
-        """Weights plus the three oscillator genes (period, left/right and front/rear offset)."""
+        """Weights plus the three rhythm genes: the oscillator's period, left/right and front/rear
+        offset, or (neural rhythm) tau and the left/right and front/rear couplings."""
         return self.num_weights + 3
 
     @property
@@ -177,7 +188,7 @@ class Config:
         if unknown:
             raise ConfigError(f"unknown Config field(s) {unknown}; known fields: {sorted(known)}")
         d = {**ADDED_FIELDS, **d}   # a config saved before a field existed ran with its old value
-        for name in ("init_period", "period_bounds"):
+        for name in ("init_period", "period_bounds", "init_tau", "tau_bounds"):
             if name in d:
                 d[name] = tuple(d[name])
         if isinstance(d.get("inputs"), list):
@@ -189,7 +200,8 @@ class Config:
 # implies, so that older runs still resume.
 ADDED_FIELDS = {"impl": "jax", "unroll_solver": None, "line_search": "zoom", "fused_newton": False,
                 "static_sums": False, "carpet_at": None, "carpet_friction": CARPET_FRICTION,
-                "terrain": "flat", "rough_height": ROUGH_HEIGHT, "head_mass": None}
+                "terrain": "flat", "rough_height": ROUGH_HEIGHT, "head_mass": None,
+                "rhythm": "square", "init_tau": (0.05, 0.2), "tau_bounds": (0.02, 2.0)}
 
 # Fields that do not change what a run computes: a resumed run may set them differently.
 RESUME_FREE = ("checkpoint_every", "keep_checkpoints")
@@ -216,6 +228,12 @@ PRESETS: dict[str, dict[str, Any]] = {
                                                      "hip_vel", "knee_vel", "steer"),
              "perturb_angle": 0.02, "perturb_velocity": 0.05, "mutation_scale": 0.4,
              "mutation_rate": 0.4},
+    # A neural CPG (the paper's future work): no oscillator input; the minimal network's hidden
+    # layers are recurrent and coupled between legs, and must make their own rhythm. Perturbed
+    # poses and mutation as in walk.
+    "cpg": {"rhythm": "neural", "inputs": ("bias", "hip_pos", "knee_pos", "hip_vel", "knee_vel"),
+            "perturb_angle": 0.02, "perturb_velocity": 0.05, "mutation_scale": 0.4,
+            "mutation_rate": 0.4},
     # A CPU demo that finishes in a few minutes on two cores.
     "demo": {"generations": 50},
 }
@@ -296,6 +314,15 @@ def _validate(c: Config) -> None:
             _fail(name, v, "a pair (low, high) of seconds with 0 < low <= high")
     if not c.period_bounds[0] <= c.init_period[0] <= c.init_period[1] <= c.period_bounds[1]:
         _fail("init_period", c.init_period, f"a range inside period_bounds={c.period_bounds}")
+    if c.rhythm not in RHYTHMS:
+        _fail("rhythm", c.rhythm, f"one of {RHYTHMS}")
+    for name in ("init_tau", "tau_bounds"):
+        v = getattr(c, name)
+        if (not isinstance(v, tuple) or len(v) != 2 or not all(_is_num(x) for x in v)
+                or not TAU_MIN <= v[0] <= v[1]):
+            _fail(name, v, f"a pair (low, high) of seconds with {TAU_MIN} <= low <= high")
+    if not c.tau_bounds[0] <= c.init_tau[0] <= c.init_tau[1] <= c.tau_bounds[1]:
+        _fail("init_tau", c.init_tau, f"a range inside tau_bounds={c.tau_bounds}")
     if c.task not in TASKS:
         _fail("task", c.task, f"one of {TASKS}")
     if c.task == "turn" and c.trials % 2:
@@ -327,6 +354,12 @@ def _validate(c: Config) -> None:
         inputs_lib.resolve(c.inputs)
     except ValueError as e:
         _fail("inputs", c.inputs, str(e))
+    if c.rhythm == "neural" and c.symmetry != "two_networks":
+        _fail("rhythm", c.rhythm, f"'square' with symmetry={c.symmetry!r} (the neural rhythm "
+              "couples the legs' networks, so it needs symmetry='two_networks')")
+    if c.rhythm == "neural" and "oscillator" in c.input_names:
+        _fail("inputs", c.inputs, "a set without 'oscillator' with rhythm='neural' (there is no "
+              "imposed square wave; the recurrent hidden layer makes the rhythm)")
     if c.task == "turn" and "steer" not in c.input_names:
         _fail("inputs", c.inputs, "a set that includes 'steer' with task='turn' (without the "
               "command a network cannot tell a left turn from a right one)")

@@ -75,9 +75,9 @@ def init_state(cfg: Config, key=None) -> GAState:
 
 @functools.lru_cache(maxsize=16)
 def _init_program(n: int, num_weights: int):
-    def init(key, scale, lo, hi):
+    def init(key, scale, lo, hi, lo2, hi2):
         key, k_init = jax.random.split(key)
-        pop = ga.random_genomes(k_init, n, num_weights, scale, lo, hi)
+        pop = ga.random_genomes(k_init, n, num_weights, scale, lo, hi, lo2, hi2)
         return GAState(population=pop, carried_fitness=jnp.zeros(n), carried=jnp.zeros(n, bool),
                        key=key, generation=jnp.int32(0), best_genome=pop[0],
                        best_fitness=jnp.float32(-1.0), best_generation=jnp.int32(-1),
@@ -431,7 +431,7 @@ def evaluate(cfg: Config, genomes, key=None, *, mj_model=None) -> np.ndarray:
     genomes = np.asarray(genomes, np.float32)
     if genomes.ndim != 2 or genomes.shape[1] != cfg.genome_size:
         raise ValueError(f"genomes must have shape (batch, {cfg.genome_size}) for this config "
-                         f"({cfg.num_weights} weights + 3 oscillator genes); got {genomes.shape}")
+                         f"({cfg.num_weights} weights + 3 rhythm genes); got {genomes.shape}")
     key = jax.random.PRNGKey(0) if key is None else _check_key(key)
     if mj_model is None:
         fn = _cached_score(cfg)

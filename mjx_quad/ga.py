@@ -29,25 +29,31 @@ def params_from_config(cfg) -> GAParams:
 
 
 def init_population(cfg, key) -> jax.Array:
-    """(population, genome_size) random genomes: input weights uniform in +-init_weight_scale,
-    output weights uniform in +-init_output_scale, period uniform in init_period, offsets in [0,1)."""
+    """(population, genome_size) random genomes: weights onto the hidden layer (and, with the
+    neural rhythm, recurrent weights) uniform in +-init_weight_scale, output weights uniform in
+    +-init_output_scale, then the rhythm genes: period uniform in init_period and offsets in
+    [0, 1), or (neural) tau uniform in init_tau and couplings in +-init_weight_scale."""
     return random_genomes(key, cfg.population, cfg.num_weights, *init_ranges(cfg))
 
 
-def init_ranges(cfg) -> tuple[np.ndarray, np.float32, np.float32]:
-    """The config's initial ranges as arrays: (genome_size,) weight scales and the period's
-    bounds (so that one compiled `random_genomes` serves any scales)."""
+def init_ranges(cfg) -> tuple[np.ndarray, np.float32, np.float32, np.float32, np.float32]:
+    """The config's initial ranges as arrays: (genome_size,) weight scales, the first rhythm
+    gene's bounds and the two others' (so that one compiled `random_genomes` serves any)."""
     scale = np.where(policy.output_weight_mask(cfg), cfg.init_output_scale, cfg.init_weight_scale)
-    lo, hi = cfg.init_period
-    return scale.astype(np.float32), np.float32(lo), np.float32(hi)
+    if cfg.rhythm == "neural":
+        (lo, hi), (lo2, hi2) = cfg.init_tau, (-cfg.init_weight_scale, cfg.init_weight_scale)
+    else:
+        (lo, hi), (lo2, hi2) = cfg.init_period, (0.0, 1.0)
+    return (scale.astype(np.float32), np.float32(lo), np.float32(hi), np.float32(lo2),
+            np.float32(hi2))
 
 
-def random_genomes(key, n: int, num_weights: int, scale, lo, hi) -> jax.Array:
+def random_genomes(key, n: int, num_weights: int, scale, lo, hi, lo2=0.0, hi2=1.0) -> jax.Array:
     """`init_population` with the config's ranges as arguments (`init_ranges`)."""
     kw, kp, ko = jax.random.split(key, 3)
     w = jax.random.uniform(kw, (n, scale.shape[0]), minval=-1.0, maxval=1.0) * scale
     period = jax.random.uniform(kp, (n,), minval=lo, maxval=hi)
-    offsets = jax.random.uniform(ko, (n, 2))
+    offsets = jax.random.uniform(ko, (n, 2), minval=lo2, maxval=hi2)
     w = w.at[:, num_weights].set(period)
     return w.at[:, num_weights + 1:].set(offsets)
 
@@ -72,15 +78,22 @@ def select_parents(key, fitness: jax.Array, n: int) -> jax.Array:
 def mutate(cfg, key, genomes: jax.Array, params: GAParams) -> jax.Array:
     """Each gene mutates with probability `mutation_rate`: weights get Gaussian noise of std
     `mutation_scale`; the period is scaled by exp(N(0, mutation_scale / 4)) and kept inside
-    `period_bounds`; phase offsets get N(0, mutation_scale / 4) and wrap into [0, 1)."""
+    `period_bounds`; phase offsets get N(0, mutation_scale / 4) and wrap into [0, 1). With the
+    neural rhythm tau is scaled as the period is, inside `tau_bounds`, and the couplings mutate
+    as weights do."""
     km, kn = jax.random.split(key)
     mask = jax.random.bernoulli(km, params.mutation_rate, genomes.shape)
     noise = jax.random.normal(kn, genomes.shape) * params.mutation_scale
     nw = cfg.num_weights
     w = genomes[:, :nw] + jnp.where(mask[:, :nw], noise[:, :nw], 0.0)
-    lo, hi = cfg.period_bounds
+    neural = cfg.rhythm == "neural"
+    lo, hi = cfg.tau_bounds if neural else cfg.period_bounds
     period = jnp.clip(genomes[:, nw] * jnp.exp(jnp.where(mask[:, nw], noise[:, nw] / 4, 0.0)), lo, hi)
-    offsets = jnp.mod(genomes[:, nw + 1:] + jnp.where(mask[:, nw + 1:], noise[:, nw + 1:] / 4, 0.0), 1.0)
+    if neural:
+        offsets = genomes[:, nw + 1:] + jnp.where(mask[:, nw + 1:], noise[:, nw + 1:], 0.0)
+    else:
+        offsets = jnp.mod(genomes[:, nw + 1:] + jnp.where(mask[:, nw + 1:], noise[:, nw + 1:] / 4,
+                                                          0.0), 1.0)
     return jnp.concatenate([w, period[:, None], offsets], axis=1)
 
 

@@ -14,7 +14,8 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 LEG_NAMES = ("front left", "front right", "rear left", "rear right")
-OSC_GENES = ("period", "lr_offset", "fr_offset")
+OSC_GENES = ("period", "lr_offset", "fr_offset")   # the rhythm genes (`policy.RHYTHM_GENES`)
+NEURAL_GENES = ("tau", "w_lr", "w_fr")
 
 
 def _save(fig, path):
@@ -51,8 +52,13 @@ def neural_traces(traj, cfg, path=None, seconds: float = 3.0):
     t = traj.time[keep]
     out = traj.outputs[keep]
     fig, axes = plt.subplots(2, 1, figsize=(9, 5.5), sharex=True)
+    neural = getattr(cfg, "rhythm", "square") == "neural"
     for ax, leg in zip(axes, (0, 2)):
-        ax.step(t, traj.osc[keep, leg], where="post", color="black", lw=1.2, label="oscillator")
+        if neural:   # no imposed wave: the CPG's own rhythm, its first hidden unit
+            ax.plot(t, traj.osc[keep, leg], color="black", lw=1.2, label="hidden unit 1")
+        else:
+            ax.step(t, traj.osc[keep, leg], where="post", color="black", lw=1.2,
+                    label="oscillator")
         hip_out, knee_out = leg_outputs(out, cfg.symmetry, leg)
         ax.plot(t, hip_out, color="tab:blue", label="hip output")
         ax.plot(t, knee_out, color="tab:green", label="knee output")
@@ -63,7 +69,9 @@ def neural_traces(traj, cfg, path=None, seconds: float = 3.0):
         ax.axhline(0, color="grey", lw=0.5)
     axes[0].legend(loc="upper right", fontsize=7, ncol=5)
     axes[-1].set_xlabel("time (s)")
-    axes[0].set_title("neural traces (paper Figure 4): outputs lag the oscillator, angles lag more")
+    axes[0].set_title("neural traces of the neural CPG: its first hidden unit, outputs, angles"
+                      if neural else
+                      "neural traces (paper Figure 4): outputs lag the oscillator, angles lag more")
     return _save(fig, path)
 
 
@@ -77,14 +85,15 @@ def leg_outputs(outputs, symmetry: str, leg: int):
 
 
 def lag_stats(traj, symmetry: str, leg: int = 0) -> dict[str, float]:
-    """Median delay (s) from each oscillator sign change of `leg` to the next sign change of its
-    hip output and of its hip velocity (the leg reversing), over the second half of the trial."""
+    """Median delay (s) from each sign change of `leg`'s rhythm (the oscillator, or the neural
+    CPG's first hidden unit) to the next sign change of its hip output and of its hip velocity
+    (the leg reversing), over the second half of the trial."""
     half = len(traj.time) // 2
     t = traj.time[half:]
     osc = traj.osc[half:, leg]
     out = leg_outputs(traj.outputs[half:], symmetry, leg)[0]
     vel = traj.joint_vel[half:, 2 * leg]
-    switches = np.flatnonzero(np.diff(osc) != 0) + 1
+    switches = np.flatnonzero(np.diff(np.sign(osc)) != 0) + 1
 
     def delay(x):
         flips = np.flatnonzero(np.diff(np.sign(x)) != 0) + 1
@@ -111,16 +120,18 @@ def _experiment(x, distances, color, label):
     return fig, ax
 
 
-def period_experiment(factors, distances, path=None, unit="m"):
-    """Distance against the scale of the period gene (mean and spread over re-trials)."""
+def period_experiment(factors, distances, path=None, unit="m", gene="period"):
+    """Distance against the scale of the period gene, or of `gene` (the neural rhythm's tau),
+    (mean and spread over re-trials)."""
     fig, ax = _experiment(factors, distances, "tab:blue", "mean")
     ax.axvline(1.0, color="grey", ls=":")
     ax.axhline(0.0, color="black", lw=0.5)
     ax.set_xscale("log", base=2)
     ax.set_xticks(factors, [f"{f:g}" for f in np.round(factors, 2)])
-    ax.set_xlabel("period gene x factor")
+    ax.set_xlabel(f"{gene} gene x factor")
     ax.set_ylabel(progress_label(unit))
-    ax.set_title("oscillator-period perturbation")
+    ax.set_title("oscillator-period perturbation" if gene == "period"
+                 else f"time-scale ({gene}) perturbation")
     ax.legend(fontsize=8)
     return _save(fig, path)
 
@@ -161,10 +172,13 @@ def rough_experiment(heights, distances, flat=None, evolved_on=None, path=None, 
     return _save(fig, path)
 
 
-def gene_drift(best_genome_history, path=None):
+def gene_drift(best_genome_history, path=None, rhythm: str = "square"):
     """The best genome of each generation, gene by gene (weights as colours; the period and the
-    two phase offsets below): few founders, then small changes (the paper's founder effect)."""
+    two phase offsets below, or the neural rhythm's tau and couplings): few founders, then small
+    changes (the paper's founder effect)."""
     h = np.asarray(best_genome_history)
+    neural = rhythm == "neural"
+    names = NEURAL_GENES if neural else OSC_GENES
     gens = np.arange(len(h))
     fig, (ax0, ax1, ax2) = plt.subplots(3, 1, figsize=(8, 6.5), sharex=True,
                                         gridspec_kw={"height_ratios": [2, 1, 1]})
@@ -176,12 +190,12 @@ def gene_drift(best_genome_history, path=None):
     ax0.set_ylabel("weight gene")
     ax0.set_title("gene drift of the best genome of each generation")
     ax1.plot(gens, h[:, -3], "o-", ms=3, color="tab:red")
-    ax1.set_ylabel("period (s)")
+    ax1.set_ylabel(f"{names[0]} (s)")
     for k, color in ((1, "tab:green"), (2, "tab:purple")):
         # offsets wrap at 1: unwrapped, a drift across 0 is a line, not a jump of 1
-        ax2.plot(gens, np.unwrap(h[:, -3 + k], period=1.0), "o-", ms=3, color=color,
-                 label=OSC_GENES[k])
-    ax2.set_ylabel("offset (periods,\nunwrapped)")
+        v = h[:, -3 + k] if neural else np.unwrap(h[:, -3 + k], period=1.0)
+        ax2.plot(gens, v, "o-", ms=3, color=color, label=names[k])
+    ax2.set_ylabel("coupling weight" if neural else "offset (periods,\nunwrapped)")
     ax2.set_xlabel("generation")
     ax2.legend(fontsize=8, ncol=2)
     return _save(fig, path)

@@ -7,6 +7,19 @@ The bias is an input node (no per-node biases), so the paper's weight counts com
 Nodes are tanh, a symmetric sigmoid, so outputs can be negative; an output of +-1 asks for
 +-max_joint_speed. Phase offsets are fractions of the period.
 
+Neural rhythm (`cfg.rhythm == "neural"`, the paper's future work: "true neural CPGs ... without
+the need for externally imposed oscillator signals"): no square wave. Each leg's hidden layer is a
+continuous-time recurrent network (CTRNN) with state y (hidden,), integrated by Euler at the time
+step dt:
+  y <- y + dt / tau * (-y + x W_in + tanh(y) W_rec + w_lr tanh(y_lr) + w_fr tanh(y_fr))
+where y_lr is the state of the leg across (FL <-> FR, RL <-> RR) and y_fr of the leg fore or aft
+on the same side; the outputs are tanh(tanh(y) W_out) of the new state. Each network's block then
+ends with W_rec (hidden x hidden), and the three trailing genes are tau (s), w_lr and w_fr. With
+tau = dt and no recurrent or coupling weights the network is the feedforward one. Every hidden
+state of the left legs starts at +0.5 and of the right legs at -0.25: identical networks on a
+left/right symmetric body started alike would stay in step forever, and started at opposite states
+(an odd network: no bias) in opposition; from neither, the coupling chooses the gait.
+
 Phenotype (symmetry modes):
   two_networks    front net drives FL and FR, rear net RL and RR, each leg with its own inputs
   single          one net sees the whole robot and drives all eight joints
@@ -21,6 +34,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from mjx_quad import body
+from mjx_quad.config import TIMESTEP
 from mjx_quad.inputs import INPUTS
 from mjx_quad.pytree import pytree_dataclass
 
@@ -34,27 +48,37 @@ class Controller:
 
     w_in: jax.Array     # (nets, n_in, hidden)
     w_out: jax.Array    # (nets, hidden, n_out)
-    period: jax.Array   # () seconds
-    lr_offset: jax.Array  # () fraction of a period
-    fr_offset: jax.Array  # () fraction of a period
+    period: jax.Array   # () seconds; neural rhythm: tau, the time constant (s)
+    lr_offset: jax.Array  # () fraction of a period; neural rhythm: w_lr, the left/right coupling
+    fr_offset: jax.Array  # () fraction of a period; neural rhythm: w_fr, the front/rear coupling
+    w_rec: jax.Array | None = None   # (nets, hidden, hidden) neural rhythm only
 
 
-def weight_slices(cfg) -> list[tuple[slice, slice]]:
-    """Per network: (slice of W_in, slice of W_out) in the flat genome."""
+RHYTHM_GENES = {"square": ("period", "lr_offset", "fr_offset"), "neural": ("tau", "w_lr", "w_fr")}
+LR_PARTNER = np.array([1, 0, 3, 2])   # the leg across from FL, FR, RL, RR
+FR_PARTNER = np.array([2, 3, 0, 1])   # the leg fore or aft on the same side
+NEURAL_START = np.array([0.5, -0.25, 0.5, -0.25], np.float32)   # each leg's hidden states at t = 0
+
+
+def weight_slices(cfg) -> list[tuple[slice, slice, slice]]:
+    """Per network: slices of W_in, W_out and W_rec (empty unless the rhythm is neural) in the
+    flat genome."""
     n_in, h, n_out = cfg.num_inputs, cfg.hidden_size, cfg.num_outputs
+    n_rec = h * h if cfg.rhythm == "neural" else 0
     out, start = [], 0
     for _ in range(cfg.num_networks):
         a = slice(start, start + n_in * h)
         b = slice(a.stop, a.stop + h * n_out)
-        out.append((a, b))
-        start = b.stop
+        r = slice(b.stop, b.stop + n_rec)
+        out.append((a, b, r))
+        start = r.stop
     return out
 
 
 def output_weight_mask(cfg) -> np.ndarray:
     """(genome_size,) bool: genes that are weights onto the output layer."""
     mask = np.zeros(cfg.genome_size, bool)
-    for _, b in weight_slices(cfg):
+    for _, b, _ in weight_slices(cfg):
         mask[b] = True
     return mask
 
@@ -62,11 +86,20 @@ def output_weight_mask(cfg) -> np.ndarray:
 def decode(cfg, genome: jax.Array) -> Controller:
     n_in, h, n_out = cfg.num_inputs, cfg.hidden_size, cfg.num_outputs
     sl = weight_slices(cfg)
-    w_in = jnp.stack([genome[a].reshape(n_in, h) for a, _ in sl])
-    w_out = jnp.stack([genome[b].reshape(h, n_out) for _, b in sl])
+    w_in = jnp.stack([genome[a].reshape(n_in, h) for a, _, _ in sl])
+    w_out = jnp.stack([genome[b].reshape(h, n_out) for _, b, _ in sl])
+    w_rec = (jnp.stack([genome[r].reshape(h, h) for _, _, r in sl]) if cfg.rhythm == "neural"
+             else None)
     g = cfg.num_weights
     return Controller(w_in=w_in, w_out=w_out, period=genome[g], lr_offset=genome[g + 1],
-                      fr_offset=genome[g + 2])
+                      fr_offset=genome[g + 2], w_rec=w_rec)
+
+
+def initial_state(cfg) -> jax.Array | None:
+    """(4, hidden) CTRNN states at t = 0 (neural rhythm), None for the square wave (no state)."""
+    if cfg.rhythm != "neural":
+        return None
+    return jnp.asarray(np.repeat(NEURAL_START[:, None], cfg.hidden_size, axis=1))
 
 
 def leg_offsets(c: Controller) -> jax.Array:
@@ -154,8 +187,11 @@ def _layer(x: jax.Array, w: jax.Array) -> jax.Array:
     return jnp.tanh(jnp.sum(x[..., :, None] * w, axis=-2))
 
 
-def act(cfg, c: Controller, x: jax.Array) -> tuple[jax.Array, jax.Array]:
-    """Target joint velocities (8,) and the raw network outputs, from inputs `x`."""
+def act(cfg, c: Controller, x: jax.Array, state=None):
+    """Target joint velocities (8,) and the raw network outputs, from inputs `x`; with the neural
+    rhythm also the next CTRNN state (from `state`, (4, hidden))."""
+    if cfg.rhythm == "neural":
+        return _act_neural(cfg, c, x, state)
     if cfg.symmetry == "two_networks":
         # legs in LEG_NET order: FL, FR on net 0, RL, RR on net 1, as (net, leg of the pair)
         xs = x.reshape(2, 2, -1)
@@ -167,7 +203,27 @@ def act(cfg, c: Controller, x: jax.Array) -> tuple[jax.Array, jax.Array]:
     return targets * cfg.max_joint_speed, out
 
 
-def control(cfg, c: Controller, t, qpos, qvel, grav, friction, strength, steer=0.0) -> jax.Array:
-    """One policy step: (8,) target joint velocities at time t under turn command `steer`."""
-    s = sense(cfg, qpos, qvel, grav, oscillator(t, c), friction, strength, steer)
-    return act(cfg, c, network_inputs(cfg, s))[0]
+def _act_neural(cfg, c: Controller, x: jax.Array, y: jax.Array):
+    """`act` for the neural rhythm (module docstring): x (4, n_in), y (4, hidden)."""
+    net = jnp.asarray(LEG_NET)
+    a = jnp.tanh(y)
+    drive = (jnp.sum(x[:, :, None] * c.w_in[net], axis=1)
+             + jnp.sum(a[:, :, None] * c.w_rec[net], axis=1)
+             + c.lr_offset * a[LR_PARTNER] + c.fr_offset * a[FR_PARTNER])
+    y = y + (TIMESTEP / c.period) * (drive - y)
+    out = _layer(jnp.tanh(y), c.w_out[net])                                  # (4, 2)
+    return out.reshape(8) * cfg.max_joint_speed, out, y
+
+
+def rhythm(cfg, c: Controller, t, state=None) -> jax.Array:
+    """(4,) each leg's rhythm at time t: the square wave, or (neural) tanh of the first hidden
+    unit's state, which is what a trace of the CPG shows."""
+    return oscillator(t, c) if cfg.rhythm != "neural" else jnp.tanh(state[:, 0])
+
+
+def control(cfg, c: Controller, t, qpos, qvel, grav, friction, strength, steer=0.0, state=None):
+    """One policy step: (8,) target joint velocities at time t under turn command `steer`; with
+    the neural rhythm, (targets, next state) from the CTRNN `state`."""
+    s = sense(cfg, qpos, qvel, grav, rhythm(cfg, c, t, state), friction, strength, steer)
+    out = act(cfg, c, network_inputs(cfg, s), state)
+    return (out[0], out[2]) if cfg.rhythm == "neural" else out[0]

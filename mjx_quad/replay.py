@@ -3,7 +3,7 @@
 
 Both engines use the same MJCF (`body.load_mj_model`, solver settings from `body.configure`), the
 same physical parameters (`body.apply_physics_native` / `body.apply_physics`) and the same policy
-code (`policy.oscillator`, `sense`, `network_inputs`, `act`, jitted, in float32):
+code (`policy.rhythm`, `sense`, `network_inputs`, `act`, jitted, in float32):
   native  the C engine, `mujoco.mj_step` (float64)
   mjx     `mjx.step` inside a `lax.scan`, as `rollout` runs it (float32)
 The body uses explicit Euler velocity servos (assets/quadruped.xml), which both engines integrate
@@ -45,7 +45,8 @@ class Trajectory:
     time: np.ndarray        # (T,) s
     qpos: np.ndarray        # (T, 15) torso position (3), torso quaternion (4), 8 joint angles
     qvel: np.ndarray        # (T, 14) torso linear (3) and angular (3) velocity, 8 joint velocities
-    osc: np.ndarray         # (T, 4) oscillator signal of each leg (FL, FR, RL, RR)
+    osc: np.ndarray         # (T, 4) each leg's rhythm (FL, FR, RL, RR): the oscillator's square
+                            # wave, or (neural rhythm) tanh of its first hidden unit's state
     inputs: np.ndarray      # (T, 4, n_in) per-leg network inputs, or (T, 1, n_in) one network
     outputs: np.ndarray     # (T, 4, 2) raw outputs (hip, knee) per leg, or (T, n_out)
     contacts: np.ndarray    # (T, 4) bool: foot touches the floor
@@ -207,15 +208,16 @@ def _check_genome(cfg, genome) -> np.ndarray:
 
 
 # ---- policy, shared by both engines -----------------------------------------------------------
-def _policy_record(cfg, genome, i, qpos, qvel, grav, friction, strength, steer):
-    """rollout's policy step (`policy.control`), also returning what it computed on the way."""
+def _policy_record(cfg, genome, i, qpos, qvel, grav, friction, strength, steer, state):
+    """rollout's policy step (`policy.control`), also returning what it computed on the way, and
+    the next CTRNN state (the neural rhythm; None otherwise)."""
     c = policy.decode(cfg, genome)
-    osc = policy.oscillator(i * TIMESTEP, c)
+    osc = policy.rhythm(cfg, c, i * TIMESTEP, state)
     steer = steer if cfg.task == "turn" else 0.0
     s = policy.sense(cfg, qpos, qvel, grav, osc, friction, strength, steer)
     x = policy.network_inputs(cfg, s)
-    u, out = policy.act(cfg, c, x)
-    return u, osc, x, out
+    u, out, *state = policy.act(cfg, c, x, state)
+    return u, osc, x, out, (state[0] if state else None)
 
 
 def _native_policy_fn(cfg):
@@ -228,7 +230,7 @@ def _native_policy_fn(cfg):
 @functools.lru_cache(maxsize=16)
 def _native_policy_for(cfg):
     fn = functools.partial(_policy_record, cfg)
-    return xla.jit(jax.vmap(fn, in_axes=(0, None, 0, 0, None, None, None, 0)))
+    return xla.jit(jax.vmap(fn, in_axes=(0, None, 0, 0, None, None, None, 0, 0)))
 
 
 @dataclasses.dataclass(frozen=True)
@@ -305,12 +307,15 @@ def _native(cfg, genomes: np.ndarray, pert: rollout.Perturbation, phys: body.Phy
     turning = cfg.task == "turn"   # only a turn trial's heading is followed, step by step
     yaw = rollout.heading(np.stack([d.qpos[3:7] for d in datas]), np) if turning else None
     turn = np.zeros(len(datas))
+    y0 = policy.initial_state(cfg)
+    y = None if y0 is None else jnp.broadcast_to(y0, (len(datas), *y0.shape))
     for i in range(cfg.steps):
         qpos = np.stack([d.qpos for d in datas])
         qvel = np.stack([d.qvel for d in datas])
         peak = np.maximum(peak, rollout.torso_speed_sq(qvel))
-        u, osc, x, out = jax.device_get(step(g, np.int32(i), qpos.astype(np.float32),
-                                             qvel.astype(np.float32), grav, fric, strength, steer))
+        u, osc, x, out, y = step(g, np.int32(i), qpos.astype(np.float32), qvel.astype(np.float32),
+                                 grav, fric, strength, steer, y)
+        u, osc, x, out = jax.device_get((u, osc, x, out))
         for j, (m, d) in enumerate(zip(models, datas)):
             d.ctrl[:] = u[j]
             if cfg.carpet_at is not None:
@@ -350,14 +355,14 @@ def _mjx_trial(cfg, mx, phys, legs, record, d0, genome, pert_qpos, pert_qvel, fr
     grav = body.gravity(phys.pitch)
 
     def step(carry, i):
-        d, peak, yaw, turn = carry
-        u, osc, x, out = _policy_record(cfg, genome, i, d.qpos, d.qvel, grav, phys.friction,
-                                        phys.strength, steer)
+        d, peak, yaw, turn, y = carry
+        u, osc, x, out, y = _policy_record(cfg, genome, i, d.qpos, d.qvel, grav, phys.friction,
+                                           phys.strength, steer, y)
         d2 = rollout.physics_step(cfg, m, d, u, rollout.carpet_mu(phys, friction_scale))
         if cfg.task == "turn":   # only a turn trial's heading is followed
             new = rollout.heading(d2.qpos[3:7])
             yaw, turn = new, turn + rollout.heading_step(yaw, new)
-        carry = (d2, jnp.maximum(peak, rollout.torso_speed_sq(d2.qvel)), yaw, turn)
+        carry = (d2, jnp.maximum(peak, rollout.torso_speed_sq(d2.qvel)), yaw, turn, y)
         if not record:
             return carry, None
         # d2's kinematics are those of the state d
@@ -365,8 +370,9 @@ def _mjx_trial(cfg, mx, phys, legs, record, d0, genome, pert_qpos, pert_qvel, fr
         return carry, {"qpos": d.qpos, "qvel": d.qvel, "osc": osc, "inputs": x, "outputs": out,
                        "contacts": foot, "shin_contacts": shin}
 
-    start = (d, rollout.torso_speed_sq(d.qvel), rollout.heading(d.qpos[3:7]), jnp.float32(0))
-    (d, peak, _, turn), rec = jax.lax.scan(step, start, jnp.arange(cfg.steps))
+    start = (d, rollout.torso_speed_sq(d.qvel), rollout.heading(d.qpos[3:7]), jnp.float32(0),
+             policy.initial_state(cfg))
+    (d, peak, _, turn, _), rec = jax.lax.scan(step, start, jnp.arange(cfg.steps))
     return {**(rec or {}), "final_qpos": d.qpos, "final_qvel": d.qvel, "peak_speed_sq": peak,
             "turn": turn}
 

@@ -103,7 +103,7 @@ def check_genome(cfg: Config, genome: Any, where: str = "genome") -> np.ndarray:
         raise ResultError(f"{where}: a genome of shape {g.shape} ({g.dtype}) does not fit this "
                           f"config: it needs {cfg.genome_size} floats ({cfg.num_weights} weights "
                           f"for inputs={cfg.inputs!r}, hidden={cfg.hidden_size}, "
-                          f"symmetry={cfg.symmetry!r}, + 3 oscillator genes)")
+                          f"symmetry={cfg.symmetry!r}, + 3 rhythm genes)")
     if not np.all(np.isfinite(g)):
         raise ResultError(f"{where}: the genome holds NaN or infinite genes")
     return g.astype(np.float32)

@@ -273,20 +273,24 @@ def _trial(cfg, mx, phys, d0, genome, pert_qpos, pert_qvel, friction_scale, terr
     steer = steer if turn else 0.0
 
     def step(carry, i):
-        d, acc, peak, yaw = carry   # acc: heights of the second half, or (turn) heading steps
+        # acc: heights of the second half, or (turn) heading steps; y: the CTRNN's state or None
+        d, acc, peak, yaw, y = carry
         u = policy.control(cfg, ctrl, i * TIMESTEP, d.qpos, d.qvel, grav, phys.friction,
-                           phys.strength, steer)
+                           phys.strength, steer, y)
+        if y is not None:
+            u, y = u
         d = physics_step(cfg, m, d, u, mu)
         if turn:
             new = heading(d.qpos[3:7])
             acc, yaw = acc + heading_step(yaw, new), new
         else:
             acc = acc + jnp.where(i >= half, d.qpos[2], 0.0)
-        return (d, acc, jnp.maximum(peak, torso_speed_sq(d.qvel)), yaw), None
+        return (d, acc, jnp.maximum(peak, torso_speed_sq(d.qvel)), yaw, y), None
 
     # the peak counts the start state too
-    start = (d, jnp.float32(0), torso_speed_sq(d.qvel), heading(d.qpos[3:7]))
-    (d, acc, peak, _), _ = jax.lax.scan(step, start, jnp.arange(steps), unroll=cfg.unroll)
+    start = (d, jnp.float32(0), torso_speed_sq(d.qvel), heading(d.qpos[3:7]),
+             policy.initial_state(cfg))
+    (d, acc, peak, _, _), _ = jax.lax.scan(step, start, jnp.arange(steps), unroll=cfg.unroll)
     q = d.qpos
     unstable = is_unstable(q, d.qvel, peak)
     progress = steer * acc if turn else q[0] - x0

@@ -19,9 +19,10 @@ def test_native_policy_is_rollouts_policy(tiny_result):
     qvel = rng.normal(0, 1, 14).astype(np.float32)
     phys = body.physics_from_config(TINY)
     grav = body.gravity(phys.pitch)
-    u, osc, x, out = replay._native_policy_fn(TINY)(g[None], np.int32(37), qpos[None], qvel[None],
-                                                   grav, phys.friction, phys.strength,
-                                                   np.ones(1, np.float32))
+    u, osc, x, out, y = replay._native_policy_fn(TINY)(g[None], np.int32(37), qpos[None],
+                                                      qvel[None], grav, phys.friction,
+                                                      phys.strength, np.ones(1, np.float32), None)
+    assert y is None   # the square wave keeps no state
     c = policy.decode(TINY, jnp.asarray(g))
     want = policy.control(TINY, c, 37 * 0.005, qpos, qvel, grav, phys.friction, phys.strength)
     # the same functions, compiled in another context (vmapped and jitted against op by op): the
