@@ -230,7 +230,7 @@ def config_diff(saved: Any, given: Any, ignore: Iterable[str] = (), path: str = 
             if k in ignore:
                 continue
             name = f"{path}.{k}" if path else str(k)
-            if k not in saved and k in ADDED_FIELDS and given[k] == ADDED_FIELDS[k]:
+            if k not in saved and k in ADDED_FIELDS and given[k] == jsonable(ADDED_FIELDS[k]):
                 continue
             if k not in saved or k not in given:
                 which = "checkpoint" if k not in saved else "given config"

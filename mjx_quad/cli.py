@@ -195,8 +195,9 @@ def _show(args) -> int:
     from mjx_quad.result import Result
     r = Result.load(args.result)
     c = r.config
+    rhythm = ", a neural CPG (no oscillator)" if c.rhythm == "neural" else ""
     print(f"{args.result}: {c.task}, {c.population} x {len(r.history['best'])} generations, "
-          f"inputs {c.inputs} ({c.num_weights} weights)")
+          f"inputs {c.inputs} ({c.num_weights} weights){rhythm}")
     print(f"best fitness {r.best_fitness:.4f} (generation {r.best_generation}); re-trials: "
           f"{r.fragility['mean']:.3f} +- {r.fragility['std']:.3f} {c.unit}")
     print(world(c))

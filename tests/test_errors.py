@@ -106,6 +106,12 @@ INVALID = {
                              st.tuples(st.floats(-5, 0.0), st.floats(0.5, 1.0)), st.just((0.5,)),
                              st.tuples(st.floats(0.01, 0.09), st.floats(0.5, 1.0))),
     "period_bounds": st.tuples(st.floats(4.1, 9), st.floats(0.1, 4.0)),
+    "rhythm": _text_not_in(("square", "neural")),
+    # tau below two 5 ms time steps, a range outside the default bounds, not a pair
+    "init_tau": st.one_of(st.tuples(st.floats(0, 0.0099), st.floats(0.05, 0.2)),
+                          st.tuples(st.floats(0.05, 0.2), st.floats(2.01, 9)), st.just((0.1,))),
+    "tau_bounds": st.one_of(st.tuples(st.floats(-1, 0.0099), st.floats(2.0, 3.0)),
+                            st.tuples(st.floats(2.1, 3.0), st.floats(0.02, 2.0))),
     "task": _text_not_in(("walk", "stand")),
     "symmetry": _text_not_in(("two_networks", "single", "shared_outputs")),
     "impl": _text_not_in(("jax", "warp")),

@@ -21,7 +21,7 @@ def _genome(seed: int, steer_weights: bool = True) -> np.ndarray:
     """A random genome of TURN that moves: big output weights, a 0.4 s period; without
     `steer_weights` the steer input's weights are zero, so the command changes nothing."""
     g = np.random.default_rng(seed).normal(0, 1.0, TURN.genome_size).astype(np.float32)
-    for a, _ in policy.weight_slices(TURN):
+    for a, _, _ in policy.weight_slices(TURN):
         w = g[a].reshape(TURN.num_inputs, TURN.hidden_size)
         if not steer_weights:
             w[STEER_ROW] = 0.0
