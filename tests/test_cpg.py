@@ -134,3 +134,18 @@ def test_analysis_pieces_name_the_neural_genes(tmp_path):
     assert (tmp_path / "drift.png").stat().st_size > 0
     assert fig.axes[1].get_ylabel() == "tau (s)"
     assert {t.get_text() for t in fig.axes[2].get_legend().get_texts()} == {"w_lr", "w_fr"}
+
+
+def test_the_saved_cpg_walker_walks_on_the_c_engine(capsys):
+    """examples/cpg-cpu-seed0 (the cpg preset, seed 0, 40 generations on a CPU) still walks: a
+    guard on everything its genes mean (layout, start state, dynamics, the replay)."""
+    from pathlib import Path
+
+    from mjx_quad import Result, cli
+    path = Path(__file__).parents[1] / "examples" / "cpg-cpu-seed0"
+    r = Result.load(path)
+    assert r.config.rhythm == "neural" and r.config.genome_size == 91
+    t = replay.replay(r.config, r.best_genome)
+    assert t.distance > 1.2          # it went 1.56 m when it was saved (analysis/summary.json)
+    assert cli.main(["show", str(path)]) == 0
+    assert "a neural CPG (no oscillator)" in capsys.readouterr().out

@@ -151,11 +151,15 @@ _input_tuples = st.lists(st.sampled_from(sorted(INPUTS)), min_size=1, max_size=6
        symmetry=st.sampled_from(["two_networks", "single", "shared_outputs"]),
        task=st.sampled_from(["walk", "stand"]), trials=st.integers(1, 8), seed=st.integers(0, 2**31 - 1),
        rate=st.floats(0, 1), every=st.integers(0, 100), period=st.floats(0.1, 4.0),
-       rough=st.one_of(st.none(), st.floats(0, 0.1)))
+       rough=st.one_of(st.none(), st.floats(0, 0.1)), neural=st.booleans())
 def test_random_valid_configs_are_accepted(population, elite, seconds, friction, pitch, strength,
                                            inputs, hidden, symmetry, task, trials, seed, rate,
-                                           every, period, rough):
+                                           every, period, rough, neural):
     ground = {} if rough is None else {"terrain": "rough", "rough_height": rough}
+    if neural:   # the neural CPG: two networks, no square-wave input
+        names = INPUT_PRESETS.get(inputs, inputs)
+        inputs = tuple(n for n in names if n != "oscillator") or ("bias",)
+        symmetry, ground = "two_networks", {**ground, "rhythm": "neural"}
     c = Config(population=population, elite_fraction=elite, trial_seconds=seconds,
                friction=friction, pitch=pitch, joint_strength=strength, inputs=inputs,
                hidden=hidden, symmetry=symmetry, task=task, trials=trials, seed=seed,
@@ -163,6 +167,8 @@ def test_random_valid_configs_are_accepted(population, elite, seconds, friction,
                period_bounds=(0.1, 4.0), **ground)
     assert c.num_elites < c.population and c.steps >= 1
     assert c.genome_size == c.num_weights + 3 and c.num_weights > 0
+    if neural:
+        assert c.num_weights == 2 * c.hidden_size * (c.num_inputs + 2 + c.hidden_size)
     assert Config.from_dict(json.loads(json.dumps(c.to_dict()))) == c
 
 
