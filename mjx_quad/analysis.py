@@ -23,8 +23,8 @@ from pathlib import Path
 import jax
 import numpy as np
 
-from mjx_quad import evolution, gait, plots, policy, replay, rollout
-from mjx_quad.config import CARPET_FRICTION, ROUGH_HEIGHT, TIMESTEP
+from mjx_quad import evolution, gait, plots, replay, rollout
+from mjx_quad.config import CARPET_FRICTION, RHYTHM_GENES, ROUGH_HEIGHT, TIMESTEP
 from mjx_quad.result import write_atomic
 
 PERIOD_FACTORS = tuple(float(f) for f in np.round(2.0 ** np.linspace(-1, 1, 9), 3))
@@ -194,7 +194,7 @@ def analyze(result, out_dir: str | os.PathLike, engine: str = "native",
         say(f"re-trials turned as asked: left {turns['retrials_left_rad']:+.2f} rad, right "
             f"{turns['retrials_right_rad']:+.2f} rad (means of {len(d[0::2])} and {len(d[1::2])})")
     periods = period_experiment(cfg, genome, engine=engine, n=period_n)
-    genes = policy.RHYTHM_GENES[cfg.rhythm]
+    genes = RHYTHM_GENES[cfg.rhythm]
     plots.period_experiment(PERIOD_FACTORS, periods, out / "period_experiment.png", unit=unit,
                             gene=genes[0])
     at, own, carpet = carpet_experiment(cfg, genome, engine=engine, n=period_n)

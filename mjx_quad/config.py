@@ -19,6 +19,8 @@ from mjx_quad.errors import ConfigError, MissingPackageError  # noqa: F401  (rai
 TASKS = ("walk", "stand", "turn")
 SYMMETRIES = ("two_networks", "single", "shared_outputs")
 RHYTHMS = ("square", "neural")
+# the three genes after the weights, by rhythm: the oscillator's, or the neural CPG's
+RHYTHM_GENES = {"square": ("period", "lr_offset", "fr_offset"), "neural": ("tau", "w_lr", "w_fr")}
 TAU_MIN = 0.01              # s: tau_bounds' floor, two time steps, where Euler's leak stays stable
 IMPLS = ("jax", "warp")
 LINE_SEARCHES = ("zoom", "exact")

@@ -13,9 +13,10 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from mjx_quad.config import RHYTHM_GENES  # noqa: E402
+
 LEG_NAMES = ("front left", "front right", "rear left", "rear right")
-OSC_GENES = ("period", "lr_offset", "fr_offset")   # the rhythm genes (`policy.RHYTHM_GENES`)
-NEURAL_GENES = ("tau", "w_lr", "w_fr")
+OSC_GENES = RHYTHM_GENES["square"]
 
 
 def _save(fig, path):
@@ -52,7 +53,7 @@ def neural_traces(traj, cfg, path=None, seconds: float = 3.0):
     t = traj.time[keep]
     out = traj.outputs[keep]
     fig, axes = plt.subplots(2, 1, figsize=(9, 5.5), sharex=True)
-    neural = getattr(cfg, "rhythm", "square") == "neural"
+    neural = cfg.rhythm == "neural"
     for ax, leg in zip(axes, (0, 2)):
         if neural:   # no imposed wave: the CPG's own rhythm, its first hidden unit
             ax.plot(t, traj.osc[keep, leg], color="black", lw=1.2, label="hidden unit 1")
@@ -178,7 +179,7 @@ def gene_drift(best_genome_history, path=None, rhythm: str = "square"):
     changes (the paper's founder effect)."""
     h = np.asarray(best_genome_history)
     neural = rhythm == "neural"
-    names = NEURAL_GENES if neural else OSC_GENES
+    names = RHYTHM_GENES[rhythm]
     gens = np.arange(len(h))
     fig, (ax0, ax1, ax2) = plt.subplots(3, 1, figsize=(8, 6.5), sharex=True,
                                         gridspec_kw={"height_ratios": [2, 1, 1]})

@@ -54,10 +54,9 @@ class Controller:
     w_rec: jax.Array | None = None   # (nets, hidden, hidden) neural rhythm only
 
 
-RHYTHM_GENES = {"square": ("period", "lr_offset", "fr_offset"), "neural": ("tau", "w_lr", "w_fr")}
 LR_PARTNER = np.array([1, 0, 3, 2])   # the leg across from FL, FR, RL, RR
 FR_PARTNER = np.array([2, 3, 0, 1])   # the leg fore or aft on the same side
-NEURAL_START = np.array([0.5, -0.25, 0.5, -0.25], np.float32)   # each leg's hidden states at t = 0
+NEURAL_START = np.array([0.5, -0.25, 0.5, -0.25], np.float32)   # FL, FR, RL, RR at t = 0
 
 
 def weight_slices(cfg) -> list[tuple[slice, slice, slice]]:
