@@ -48,7 +48,7 @@ def init_ranges(cfg) -> tuple[np.ndarray, np.float32, np.float32, np.float32, np
             np.float32(hi2))
 
 
-def random_genomes(key, n: int, num_weights: int, scale, lo, hi, lo2=0.0, hi2=1.0) -> jax.Array:
+def random_genomes(key, n: int, num_weights: int, scale, lo, hi, lo2, hi2) -> jax.Array:
     """`init_population` with the config's ranges as arguments (`init_ranges`)."""
     kw, kp, ko = jax.random.split(key, 3)
     w = jax.random.uniform(kw, (n, scale.shape[0]), minval=-1.0, maxval=1.0) * scale

@@ -16,7 +16,6 @@ import numpy as np  # noqa: E402
 from mjx_quad.config import RHYTHM_GENES  # noqa: E402
 
 LEG_NAMES = ("front left", "front right", "rear left", "rear right")
-OSC_GENES = RHYTHM_GENES["square"]
 
 
 def _save(fig, path):

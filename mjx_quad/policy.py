@@ -187,8 +187,8 @@ def _layer(x: jax.Array, w: jax.Array) -> jax.Array:
 
 
 def act(cfg, c: Controller, x: jax.Array, state=None):
-    """Target joint velocities (8,) and the raw network outputs, from inputs `x`; with the neural
-    rhythm also the next CTRNN state (from `state`, (4, hidden))."""
+    """Target joint velocities (8,), the raw network outputs and the next CTRNN state, from
+    inputs `x` and `state` ((4, hidden) with the neural rhythm; None, passed on, otherwise)."""
     if cfg.rhythm == "neural":
         return _act_neural(cfg, c, x, state)
     if cfg.symmetry == "two_networks":
@@ -199,7 +199,7 @@ def act(cfg, c: Controller, x: jax.Array, state=None):
     else:
         out = _layer(_layer(x[0], c.w_in[0]), c.w_out[0])                  # (8,) or (4,)
         targets = out if cfg.symmetry == "single" else out[jnp.array([0, 1, 0, 1, 2, 3, 2, 3])]
-    return targets * cfg.max_joint_speed, out
+    return targets * cfg.max_joint_speed, out, state
 
 
 def _act_neural(cfg, c: Controller, x: jax.Array, y: jax.Array):
@@ -221,8 +221,8 @@ def rhythm(cfg, c: Controller, t, state=None) -> jax.Array:
 
 
 def control(cfg, c: Controller, t, qpos, qvel, grav, friction, strength, steer=0.0, state=None):
-    """One policy step: (8,) target joint velocities at time t under turn command `steer`; with
-    the neural rhythm, (targets, next state) from the CTRNN `state`."""
+    """One policy step: (8,) target joint velocities at time t under turn command `steer`, and
+    the next CTRNN `state` (None without the neural rhythm)."""
     s = sense(cfg, qpos, qvel, grav, rhythm(cfg, c, t, state), friction, strength, steer)
-    out = act(cfg, c, network_inputs(cfg, s), state)
-    return (out[0], out[2]) if cfg.rhythm == "neural" else out[0]
+    u, _, state = act(cfg, c, network_inputs(cfg, s), state)
+    return u, state

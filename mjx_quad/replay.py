@@ -216,8 +216,8 @@ def _policy_record(cfg, genome, i, qpos, qvel, grav, friction, strength, steer, 
     steer = steer if cfg.task == "turn" else 0.0
     s = policy.sense(cfg, qpos, qvel, grav, osc, friction, strength, steer)
     x = policy.network_inputs(cfg, s)
-    u, out, *state = policy.act(cfg, c, x, state)
-    return u, osc, x, out, (state[0] if state else None)
+    u, out, state = policy.act(cfg, c, x, state)
+    return u, osc, x, out, state
 
 
 def _native_policy_fn(cfg):

@@ -275,10 +275,8 @@ def _trial(cfg, mx, phys, d0, genome, pert_qpos, pert_qvel, friction_scale, terr
     def step(carry, i):
         # acc: heights of the second half, or (turn) heading steps; y: the CTRNN's state or None
         d, acc, peak, yaw, y = carry
-        u = policy.control(cfg, ctrl, i * TIMESTEP, d.qpos, d.qvel, grav, phys.friction,
-                           phys.strength, steer, y)
-        if y is not None:
-            u, y = u
+        u, y = policy.control(cfg, ctrl, i * TIMESTEP, d.qpos, d.qvel, grav, phys.friction,
+                              phys.strength, steer, y)
         d = physics_step(cfg, m, d, u, mu)
         if turn:
             new = heading(d.qpos[3:7])

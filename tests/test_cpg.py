@@ -49,7 +49,7 @@ def test_with_tau_the_time_step_and_no_recurrence_it_is_the_feedforward_network(
     g[-3:] = [TIMESTEP, 0.0, 0.0]
     x = jnp.asarray(np.random.default_rng(1).normal(size=(4, CPG.num_inputs)), jnp.float32)
     u, out, y = policy.act(CPG, policy.decode(CPG, jnp.asarray(g)), x, policy.initial_state(CPG))
-    u_ff, out_ff = policy.act(ff, policy.decode(ff, jnp.asarray(gf)), x)
+    u_ff, out_ff, _ = policy.act(ff, policy.decode(ff, jnp.asarray(gf)), x)
     np.testing.assert_allclose(np.asarray(u), np.asarray(u_ff), rtol=1e-6, atol=1e-6)
     assert y.shape == (4, CPG.hidden_size) and out.shape == (4, 2)
 

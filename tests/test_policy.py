@@ -61,7 +61,7 @@ def test_shared_outputs_feed_both_legs_of_a_pair():
     cfg = Config(symmetry="shared_outputs")
     g, c = controller(cfg=cfg)
     x = np.random.default_rng(2).normal(size=(1, cfg.num_inputs))
-    u, raw = policy.act(cfg, c, jnp.asarray(x))
+    u, raw, _ = policy.act(cfg, c, jnp.asarray(x))
     u = np.asarray(u).reshape(4, 2)
     np.testing.assert_array_equal(u[0], u[1])
     np.testing.assert_array_equal(u[2], u[3])
@@ -73,8 +73,8 @@ def test_control_in_speed_range(symmetry):
     cfg = Config(symmetry=symmetry, inputs="full" if symmetry == "two_networks" else "minimal")
     g, c = controller(cfg=cfg)
     qpos = np.zeros(15, np.float32); qpos[3] = 1; qpos[2] = 0.2
-    u = policy.control(cfg, c, 0.3, jnp.asarray(qpos), jnp.zeros(14), jnp.array([0, 0, -9.81]),
-                       jnp.float32(0.2), jnp.float32(1.0))
+    u, _ = policy.control(cfg, c, 0.3, jnp.asarray(qpos), jnp.zeros(14),
+                          jnp.array([0, 0, -9.81]), jnp.float32(0.2), jnp.float32(1.0))
     assert u.shape == (8,) and np.all(np.abs(np.asarray(u)) <= cfg.max_joint_speed)
 
 
@@ -97,7 +97,7 @@ def test_networks_are_tanh_matrix_products_per_leg(symmetry):
     g, c = controller(cfg=cfg, seed=3)
     rows = 4 if symmetry == "two_networks" else 1
     x = np.random.default_rng(4).normal(size=(rows, cfg.num_inputs))
-    _, out = policy.act(cfg, c, jnp.asarray(x, jnp.float32))
+    _, out, _ = policy.act(cfg, c, jnp.asarray(x, jnp.float32))
     w_in, w_out = np.asarray(c.w_in, np.float64), np.asarray(c.w_out, np.float64)
     nets = policy.LEG_NET if symmetry == "two_networks" else [0]
     want = np.stack([np.tanh(np.tanh(x[r] @ w_in[n]) @ w_out[n]) for r, n in enumerate(nets)])

@@ -24,7 +24,7 @@ def test_native_policy_is_rollouts_policy(tiny_result):
                                                       phys.strength, np.ones(1, np.float32), None)
     assert y is None   # the square wave keeps no state
     c = policy.decode(TINY, jnp.asarray(g))
-    want = policy.control(TINY, c, 37 * 0.005, qpos, qvel, grav, phys.friction, phys.strength)
+    want, _ = policy.control(TINY, c, 37 * 0.005, qpos, qvel, grav, phys.friction, phys.strength)
     # the same functions, compiled in another context (vmapped and jitted against op by op): the
     # network sums may round apart by an ulp
     np.testing.assert_allclose(np.asarray(u[0]), np.asarray(want), rtol=1e-6, atol=1e-6)
