@@ -154,9 +154,9 @@ def run_chunks(run: Callable, state, params, first: int, last: int,
     out), the next chunk is handed to the device before this one is yielded, so the caller's work
     on it (progress, a checkpoint: 0.4 s each on a GPU machine) overlaps the device's work
     instead of adding to it. The results are the same. A caller that stops then leaves one chunk
-    running, which the process waits for when it exits: hence the bound. `dispatched()` is called once, when the first chunk has been
-    compiled and handed to the device, before waiting for it: the moment from which the host is
-    idle."""
+    running, which the process waits for when it exits: hence the bound. `dispatched()` is
+    called once, when the first chunk has been compiled and handed to the device, before waiting
+    for it: the moment from which the host is idle."""
     pending, t0 = None, 0.0
     for c in range(first, last):
         if pending is None:
