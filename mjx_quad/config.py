@@ -21,6 +21,8 @@ SYMMETRIES = ("two_networks", "single", "shared_outputs")
 RHYTHMS = ("square", "neural")
 # the three genes after the weights, by rhythm: the oscillator's, or the neural CPG's
 RHYTHM_GENES = {"square": ("period", "lr_offset", "fr_offset"), "neural": ("tau", "w_lr", "w_fr")}
+INIT_TAU = (0.05, 0.2)      # Config.init_tau's default (s)
+TAU_BOUNDS = (0.02, 2.0)    # Config.tau_bounds' default (s)
 TAU_MIN = 0.01              # s: tau_bounds' floor, two time steps, where Euler's leak stays stable
 IMPLS = ("jax", "warp")
 LINE_SEARCHES = ("zoom", "exact")
@@ -70,8 +72,8 @@ class Config:
                                          # and phase genes); "neural": none, each leg network's
                                          # hidden layer is a coupled recurrent network that must
                                          # make its own rhythm (a neural CPG; future work)
-    init_tau: tuple[float, float] = (0.05, 0.2)     # neural rhythm: time constant (s), uniform
-    tau_bounds: tuple[float, float] = (0.02, 2.0)   # mutation keeps it inside
+    init_tau: tuple[float, float] = INIT_TAU        # neural rhythm: time constant (s), uniform
+    tau_bounds: tuple[float, float] = TAU_BOUNDS    # mutation keeps it inside
     max_joint_speed: float = 6.0         # rad/s for a network output of +-1
     # body and world
     friction: float = 0.2
@@ -203,7 +205,7 @@ class Config:
 ADDED_FIELDS = {"impl": "jax", "unroll_solver": None, "line_search": "zoom", "fused_newton": False,
                 "static_sums": False, "carpet_at": None, "carpet_friction": CARPET_FRICTION,
                 "terrain": "flat", "rough_height": ROUGH_HEIGHT, "head_mass": None,
-                "rhythm": "square", "init_tau": (0.05, 0.2), "tau_bounds": (0.02, 2.0)}
+                "rhythm": "square", "init_tau": INIT_TAU, "tau_bounds": TAU_BOUNDS}
 
 # Fields that do not change what a run computes: a resumed run may set them differently.
 RESUME_FREE = ("checkpoint_every", "keep_checkpoints")
@@ -254,6 +256,19 @@ def _is_int(v: Any) -> bool:
 
 def _is_num(v: Any) -> bool:
     return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+
+
+def _check_gene_range(c: Config, init: str, bounds: str, floor_ok, floor: str) -> None:
+    """A time gene's initial range and mutation bounds: pairs (low, high) of seconds whose low
+    passes `floor_ok`, the initial range inside the bounds."""
+    for name in (init, bounds):
+        v = getattr(c, name)
+        if (not isinstance(v, tuple) or len(v) != 2 or not all(_is_num(x) for x in v)
+                or not (floor_ok(v[0]) and v[0] <= v[1])):
+            _fail(name, v, f"a pair (low, high) of seconds with {floor} <= high")
+    lo, hi = getattr(c, bounds)
+    if not lo <= getattr(c, init)[0] <= getattr(c, init)[1] <= hi:
+        _fail(init, getattr(c, init), f"a range inside {bounds}={(lo, hi)}")
 
 
 def _validate(c: Config) -> None:
@@ -309,22 +324,10 @@ def _validate(c: Config) -> None:
               f"left at {ROUGH_HEIGHT} with terrain='flat' (set terrain='rough' for bumps)")
     if c.head_mass is not None and (not _is_num(c.head_mass) or not 0 < c.head_mass <= HEAD_MAX):
         _fail("head_mass", c.head_mass, f"None (the asset's head) or a mass in (0, {HEAD_MAX}] kg")
-    for name in ("init_period", "period_bounds"):
-        v = getattr(c, name)
-        if (not isinstance(v, tuple) or len(v) != 2 or not all(_is_num(x) for x in v)
-                or not 0 < v[0] <= v[1]):
-            _fail(name, v, "a pair (low, high) of seconds with 0 < low <= high")
-    if not c.period_bounds[0] <= c.init_period[0] <= c.init_period[1] <= c.period_bounds[1]:
-        _fail("init_period", c.init_period, f"a range inside period_bounds={c.period_bounds}")
+    _check_gene_range(c, "init_period", "period_bounds", lambda low: 0 < low, "0 < low")
     if c.rhythm not in RHYTHMS:
         _fail("rhythm", c.rhythm, f"one of {RHYTHMS}")
-    for name in ("init_tau", "tau_bounds"):
-        v = getattr(c, name)
-        if (not isinstance(v, tuple) or len(v) != 2 or not all(_is_num(x) for x in v)
-                or not TAU_MIN <= v[0] <= v[1]):
-            _fail(name, v, f"a pair (low, high) of seconds with {TAU_MIN} <= low <= high")
-    if not c.tau_bounds[0] <= c.init_tau[0] <= c.init_tau[1] <= c.tau_bounds[1]:
-        _fail("init_tau", c.init_tau, f"a range inside tau_bounds={c.tau_bounds}")
+    _check_gene_range(c, "init_tau", "tau_bounds", lambda low: TAU_MIN <= low, f"{TAU_MIN} <= low")
     if c.task not in TASKS:
         _fail("task", c.task, f"one of {TASKS}")
     if c.task == "turn" and c.trials % 2:
