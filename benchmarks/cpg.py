@@ -38,7 +38,7 @@ def fictive_period(cfg, genome, seconds: float = 10.0) -> float | None:
     """The front-left CPG's period (its hidden unit of the largest swing) with every input held
     at the start pose's, over the second half of `seconds`; None when it settles (no rhythm of
     its own)."""
-    qpos, qvel = body.start_pose(cfg.task)
+    qpos, qvel = body.start_pose(cfg.task, cfg.leg_scale)
     phys = body.physics_from_config(cfg)
     s = policy.sense(cfg, jnp.asarray(qpos, jnp.float32), jnp.asarray(qvel, jnp.float32),
                      body.gravity(phys.pitch), jnp.zeros(4), phys.friction, phys.strength)
@@ -81,7 +81,7 @@ def main() -> None:
         cell = lambda e: f"{s[e]['mean']:.3f} +- {s[e]['std']:.3f}"
         print(f"| {Path(path).name} | {cfg.rhythm} | {cfg.num_weights} | {cell('native')} | "
               f"{cell('mjx')} | {analysis.agree(s['native'], s['mjx'])} | "
-              f"{analysis.gait_of(traj)['feet']} | {fmt(walking)} | "
+              f"{analysis.gait_of(traj, cfg.leg_scale)['feet']} | {fmt(walking)} | "
               f"{fmt(fictive)}{'' if neural else ' (imposed)'} | "
               f"{scaled[0] / scaled[1]:.2f} / {scaled[2] / scaled[1]:.2f} |", flush=True)
 

@@ -129,7 +129,7 @@ def _gait(cfg, genome) -> str:
     low the torso is carried (its centre below 0.05 m puts the 0.08 m tall box's belly within
     1 cm of a level floor)."""
     traj = replay.replay(cfg, genome, engine="native")
-    g = analysis.gait_of(traj)
+    g = analysis.gait_of(traj, cfg.leg_scale)
     duty = traj.contacts.mean(axis=0)
     z = traj.qpos[:, 2]
     return (f" {g['feet']}; {g['legs']} | {', '.join(f'{x:.2f}' for x in duty)} | "

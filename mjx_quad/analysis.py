@@ -140,11 +140,12 @@ def rough_experiment(cfg, genome, heights=ROUGH_HEIGHTS, engine: str = "native",
     return own, np.array(out)
 
 
-def gait_of(traj: replay.Trajectory) -> dict:
-    """Gait class from the feet, and from feet-or-shins (a robot walking on its knees)."""
-    z = traj.torso_pos[:, 2]
-    feet = gait.classify(traj.contacts, TIMESTEP, torso_height=z)
-    legs = gait.classify(traj.contacts | traj.shin_contacts, TIMESTEP, torso_height=z)
+def gait_of(traj: replay.Trajectory, leg_scale: float | None = None) -> dict:
+    """Gait class from the feet, and from feet-or-shins (a robot walking on its knees), of a
+    body whose legs are `leg_scale` times the asset's (`Config.leg_scale`)."""
+    z, low = traj.torso_pos[:, 2], gait.lying_height(leg_scale)
+    feet = gait.classify(traj.contacts, TIMESTEP, torso_height=z, lying=low)
+    legs = gait.classify(traj.contacts | traj.shin_contacts, TIMESTEP, torso_height=z, lying=low)
     return {"feet": feet.name, "feet_detail": feet.describe(), "legs": legs.name,
             "legs_detail": legs.describe()}
 
@@ -218,7 +219,7 @@ def analyze(result, out_dir: str | os.PathLike, engine: str = "native",
     summary = {
         "engine": engine, "task": cfg.task, "unit": unit, "distance": traj.distance,
         "speed": traj.speed, "turn": turns,
-        "unstable": traj.unstable, "gait": gait_of(traj), "lags": lags,
+        "unstable": traj.unstable, "gait": gait_of(traj, cfg.leg_scale), "lags": lags,
         "best_fitness": result.best_fitness, "recorded_distance": _recorded_distance(result),
         "best_generation": result.best_generation,
         "fragility": frag, "engines": engines,

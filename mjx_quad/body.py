@@ -42,21 +42,25 @@ GRAVITY = 9.81
 LIMB_LENGTH = 0.18            # thigh + shin (m), the "limb length" input
 STAND_HEIGHT = 0.218          # torso centre height, legs straight down, feet on the floor
 FOLDED_HEIGHT = 0.045         # torso centre height, legs folded flat alongside the body
+FOLD_HIP = 1.55               # rad: the folded pose's hips (front legs forward, rear back)
+LEG_SEGMENTS = ("thigh", "shin")   # the geoms `leg_scale` lengthens (and the shin body's offset)
 
 
 def load_mj_model(path: str | os.PathLike | None = None, terrain: str = "flat",
-                  head_mass: float | None = None) -> mujoco.MjModel:
+                  head_mass: float | None = None, leg_scale: float | None = None
+                  ) -> mujoco.MjModel:
     """Load the MJCF body and check that every joint, actuator, geom, pair and sensor exists.
     With `terrain="rough"`, the floor's contact pairs are moved onto rough ground (`terrain`).
-    With `head_mass`, the head geom weighs that (kg): MuJoCo's compiler then derives the torso's
-    mass, centre of mass and inertia, and every constant that depends on them, as for the asset."""
+    With `head_mass`, the head geom weighs that (kg); with `leg_scale`, every thigh and shin is
+    that many times as long (`scale_legs`). MuJoCo's compiler then derives the masses, centres of
+    mass and inertias, and every constant that depends on them, as for the asset."""
     path = Path(path) if path is not None else ASSET
     if not path.is_file():
         raise AssetError(f"MJCF file not found: {path}")
     if terrain not in ("flat", "rough"):
         raise AssetError(f"terrain={terrain!r}: 'flat' or 'rough'")
     try:
-        if terrain == "flat" and head_mass is None:
+        if terrain == "flat" and head_mass is None and leg_scale is None:
             m = mujoco.MjModel.from_xml_path(str(path))
         else:
             spec = mujoco.MjSpec.from_file(str(path))
@@ -65,6 +69,8 @@ def load_mj_model(path: str | os.PathLike | None = None, terrain: str = "flat",
                 if head is None:
                     raise AssetError(f"MJCF {path} has no geom '{HEAD}' to give head_mass")
                 head.mass = float(head_mass)
+            if leg_scale is not None:
+                scale_legs(spec, float(leg_scale), path)
             if terrain == "rough":
                 terrain_lib.add_to(spec, FLOOR)
             m = spec.compile()
@@ -97,9 +103,48 @@ def load_mj_model(path: str | os.PathLike | None = None, terrain: str = "flat",
     return m
 
 
+def scale_legs(spec: mujoco.MjSpec, k: float, path) -> None:
+    """Every leg `k` times as long, in place: the thigh and shin capsules' ends, the knee's offset
+    from the hip and the foot's from the knee. Radii stay, so each segment's mass (a capsule of
+    the same material) scales by `k`; the feet keep theirs."""
+    for leg in LEGS:
+        shin, foot = spec.body(f"{leg}_shin"), spec.geom(f"{leg}_foot")
+        segs = [spec.geom(f"{leg}_{s}") for s in LEG_SEGMENTS]
+        if shin is None or foot is None or any(g is None for g in segs):
+            raise AssetError(f"MJCF {path} lacks leg '{leg}'s shin body, thigh, shin or foot "
+                             "geom to give leg_scale")
+        shin.pos = np.asarray(shin.pos) * k
+        foot.pos = np.asarray(foot.pos) * k
+        for g in segs:
+            g.fromto = np.asarray(g.fromto) * k
+            g.mass = g.mass * k
+
+
+def limb_length(leg_scale: float | None = None) -> float:
+    """Thigh plus shin (m): the "limb length" input."""
+    return LIMB_LENGTH * (1.0 if leg_scale is None else leg_scale)
+
+
+def stand_height(leg_scale: float | None = None) -> float:
+    """The torso centre's height with the legs straight down and the feet on the floor (m): the
+    hips' offset below it and the feet's radius stay, the limbs scale."""
+    if leg_scale is None:
+        return STAND_HEIGHT        # the asset's exactly (a rounding here would move every trial)
+    return STAND_HEIGHT + (leg_scale - 1.0) * LIMB_LENGTH
+
+
+def folded_height(leg_scale: float | None = None) -> float:
+    """The torso centre's height in the folded pose (m): the legs lie FOLD_HIP from straight
+    down, their feet a little below the hips, so longer legs lift the torso by as much, and the
+    feet keep the asset's clearance of the floor."""
+    if leg_scale is None:
+        return FOLDED_HEIGHT
+    return FOLDED_HEIGHT + (leg_scale - 1.0) * LIMB_LENGTH * float(np.cos(FOLD_HIP))
+
+
 def load_for(cfg) -> mujoco.MjModel:
-    """`load_mj_model` of the package's asset for a config (its terrain and head)."""
-    return load_mj_model(terrain=cfg.terrain, head_mass=cfg.head_mass)
+    """`load_mj_model` of the package's asset for a config (its terrain, head and legs)."""
+    return load_mj_model(terrain=cfg.terrain, head_mass=cfg.head_mass, leg_scale=cfg.leg_scale)
 
 
 def has_rough_ground(m) -> bool:
@@ -202,17 +247,18 @@ def apply_physics_native(m: mujoco.MjModel, phys: Physics, friction_scale: float
     return m
 
 
-def start_pose(task: str) -> tuple[np.ndarray, np.ndarray]:
-    """(qpos, qvel) at the start of a trial: legs straight down and standing (walk), or legs
-    folded flat alongside the body with the torso on the floor (stand)."""
+def start_pose(task: str, leg_scale: float | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """(qpos, qvel) at the start of a trial: legs straight down and standing (walk, turn), or legs
+    folded flat alongside the body with the torso on the floor (stand); `leg_scale` as the
+    body's (`load_mj_model`), so that the feet start on the floor."""
     qpos = np.zeros(15)
     qpos[3] = 1.0  # identity quaternion
     if task == "stand":
-        qpos[2] = FOLDED_HEIGHT
+        qpos[2] = folded_height(leg_scale)
         # hips: front legs point forward, rear legs backward; knees straight
-        qpos[7:15] = [-1.55, 0.0, -1.55, 0.0, 1.55, 0.0, 1.55, 0.0]
+        qpos[7:15] = np.array([-1, 0, -1, 0, 1, 0, 1, 0]) * FOLD_HIP
     else:
-        qpos[2] = STAND_HEIGHT
+        qpos[2] = stand_height(leg_scale)
     return qpos, np.zeros(14)
 
 

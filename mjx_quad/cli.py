@@ -206,7 +206,7 @@ def _show(args) -> int:
 
 def world(c) -> str:
     """The physical setting of a run in one line: floor, slope, joints, any rough ground, any
-    carpet and any other head."""
+    carpet and any other head or legs."""
     line = (f"floor friction {c.friction:g}, pitch {c.pitch:g}, joint strength "
             f"{c.joint_strength:g} N m")
     if c.terrain == "rough":
@@ -215,6 +215,8 @@ def world(c) -> str:
         line += f", carpet of friction {c.carpet_friction:g} from x = {c.carpet_at:g} m"
     if c.head_mass is not None:
         line += f", head of {c.head_mass:g} kg (the asset's 0.5)"
+    if c.leg_scale is not None:
+        line += f", legs {c.leg_scale:g}x the asset's"
     return line
 
 

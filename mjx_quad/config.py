@@ -30,6 +30,7 @@ CARPET_FRICTION = 0.6       # Config.carpet_friction's default
 TERRAINS = ("flat", "rough")
 ROUGH_HEIGHT = 0.02         # Config.rough_height's default (m)
 HEAD_MAX = 5.0              # kg, twice the whole robot's 2.35 kg: a bound on head_mass
+LEG_SCALE_RANGE = (0.5, 2.0)   # leg_scale's bounds: limbs of 0.09 to 0.36 m (the asset's 0.18)
 ROUGH_MAX = 0.1             # its largest value: the height field's elevation scale (terrain.py)
 PITCH_RANGE = (-0.45, 0.45)  # supported slopes (rise over run); the paper used -0.3 .. 0.2
 
@@ -88,6 +89,8 @@ class Config:
     rough_height: float = ROUGH_HEIGHT   # m: the bumps' heights are uniform in [0, this]
     head_mass: float | None = None       # kg of the head (a morphology knob, the paper's future
                                          # work); None: the asset's 0.5 kg, as in the paper
+    leg_scale: float | None = None       # every thigh and shin this many times as long (their
+                                         # mass too; morphology); None: the asset's legs
     solver_iterations: int = 4
     ls_iterations: int = 6
     unroll: int = 1                      # time steps per iteration of the trial's lax.scan
@@ -205,7 +208,7 @@ class Config:
 ADDED_FIELDS = {"impl": "jax", "unroll_solver": None, "line_search": "zoom", "fused_newton": False,
                 "static_sums": False, "carpet_at": None, "carpet_friction": CARPET_FRICTION,
                 "terrain": "flat", "rough_height": ROUGH_HEIGHT, "head_mass": None,
-                "rhythm": "square", "init_tau": INIT_TAU, "tau_bounds": TAU_BOUNDS}
+                "leg_scale": None, "rhythm": "square", "init_tau": INIT_TAU, "tau_bounds": TAU_BOUNDS}
 
 # Fields that do not change what a run computes: a resumed run may set them differently.
 RESUME_FREE = ("checkpoint_every", "keep_checkpoints")
@@ -324,6 +327,9 @@ def _validate(c: Config) -> None:
               f"left at {ROUGH_HEIGHT} with terrain='flat' (set terrain='rough' for bumps)")
     if c.head_mass is not None and (not _is_num(c.head_mass) or not 0 < c.head_mass <= HEAD_MAX):
         _fail("head_mass", c.head_mass, f"None (the asset's head) or a mass in (0, {HEAD_MAX}] kg")
+    lo, hi = LEG_SCALE_RANGE
+    if c.leg_scale is not None and (not _is_num(c.leg_scale) or not lo <= c.leg_scale <= hi):
+        _fail("leg_scale", c.leg_scale, f"None (the asset's legs) or a factor in [{lo}, {hi}]")
     _check_gene_range(c, "init_period", "period_bounds", lambda low: 0 < low, "0 < low")
     if c.rhythm not in RHYTHMS:
         _fail("rhythm", c.rhythm, f"one of {RHYTHMS}")

@@ -27,7 +27,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from mjx_quad import body, ga, rollout, xla
+from mjx_quad import body, ga, rollout, solver_loop, xla
 from mjx_quad import checkpoint as ckpt
 from mjx_quad import result as result_mod
 from mjx_quad.config import RESUME_FREE, Config
@@ -231,8 +231,9 @@ def evolve(cfg: Config, *, progress: Callable[[str], None] | None = print, mj_mo
     # warnings go to `progress`, or with progress=None to `warnings.warn`
     report = progress if progress is not None else (lambda line: warnings.warn(line, stacklevel=3))
     info = progress if progress is not None else (lambda line: None)
-    if line := identical_trials_warning(cfg):
-        report(line)
+    for line in (identical_trials_warning(cfg), unused_ls_warning(cfg, mx)):
+        if line:
+            report(line)
     retrial_mx = None if mj_model is None else mx
     with contextlib.ExitStack() as stack:
         store = _open_store(cfg, checkpoint_dir, resume, stack)
@@ -370,6 +371,19 @@ def identical_trials_warning(cfg: Config) -> str | None:
         return (f"warning: trials={cfg.trials} with no perturbation (perturb_angle, "
                 f"perturb_velocity and perturb_friction all 0) runs {what} "
                 f"{cfg.trials // kinds} times; set a perturbation, or trials={kinds}")
+    return None
+
+
+def unused_ls_warning(cfg: Config, mx) -> str | None:
+    """A warning when `cfg.ls_iterations` is set but the line search that runs on `mx` is the
+    exact one (`line_search="exact"`, the GPU's default), which takes no iterations: the setting
+    would change nothing, silently."""
+    default = next(f.default for f in dataclasses.fields(Config) if f.name == "ls_iterations")
+    if (cfg.ls_iterations != default and cfg.impl == "jax"
+            and solver_loop.line_search_for(mx, cfg.line_search) == "exact"):
+        return (f"warning: ls_iterations={cfg.ls_iterations} is unused: the exact line search "
+                "(line_search='exact', the GPU's default) finds its minimum in one pass; set "
+                "line_search='zoom' for MJX's iterative search")
     return None
 
 

@@ -35,9 +35,16 @@ import dataclasses
 
 import numpy as np
 
-from mjx_quad.body import FOLDED_HEIGHT, STAND_HEIGHT
+from mjx_quad.body import folded_height, stand_height
 
-LYING_HEIGHT = (FOLDED_HEIGHT + STAND_HEIGHT) / 2   # m; torso centre below it: not standing
+
+def lying_height(leg_scale: float | None = None) -> float:
+    """Half way from folded to standing (m) for a body whose legs are `leg_scale` times the
+    asset's: a torso centre below it is not standing."""
+    return (folded_height(leg_scale) + stand_height(leg_scale)) / 2
+
+
+LYING_HEIGHT = lying_height()   # the asset's
 
 GAITS = ("walk", "amble", "trot", "pace", "bound", "pronk", "gallop", "irregular", "few_steps",
          "stand", "lying", "none")
@@ -142,11 +149,12 @@ def _relative_phase(td: np.ndarray, ref: np.ndarray) -> np.ndarray:
 
 def classify(contacts: np.ndarray, dt: float, skip: float = 0.25, tol: float = 0.125,
              min_regularity: float = 0.8, min_contact_s: float = 0.02, merge_gap: float = 0.12,
-             min_stance: float = 0.1, torso_height: np.ndarray | None = None) -> Gait:
+             min_stance: float = 0.1, torso_height: np.ndarray | None = None,
+             lying: float = LYING_HEIGHT) -> Gait:
     """The gait of (T, 4) bool foot contacts sampled every `dt` seconds (see module doc). A leg
     steps with `MIN_TOUCHDOWNS` touchdowns after the skip, so a record of fewer strides (a trial
     of a second or two) reads as "few_steps". `torso_height` (T,), when given, tells "stand"
-    from "lying" by its median after the skip."""
+    from "lying" by its median after the skip: below `lying` (m; `lying_height`) it lies."""
     c = np.asarray(contacts, bool)
     if c.ndim != 2 or c.shape[1] != 4:
         raise ValueError(f"contacts must have shape (T, 4); got {c.shape}")
@@ -183,7 +191,7 @@ def classify(contacts: np.ndarray, dt: float, skip: float = 0.25, tol: float = 0
         if duty.mean() < 0.5:
             return gait("none")
         low = (torso_height is not None
-               and np.median(np.asarray(torso_height)[first:]) < LYING_HEIGHT)
+               and np.median(np.asarray(torso_height)[first:]) < lying)
         return gait("lying" if low else "stand")
     intervals = [np.diff(t) * dt for t in td if len(t) >= MIN_TOUCHDOWNS]
     leg_period = np.array([np.median(iv) for iv in intervals])

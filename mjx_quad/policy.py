@@ -152,7 +152,7 @@ def _features(cfg, s: Senses) -> tuple[dict, dict]:
         "height": s.height[None],
         "joint_pos": s.joint_pos,
         "joint_vel": s.joint_vel * vs,
-        "limb_length": jnp.full(1, body.LIMB_LENGTH),
+        "limb_length": jnp.full(1, body.limb_length(cfg.leg_scale)),
         "friction": s.friction[None],
         "strength": s.strength[None],
     }

@@ -51,11 +51,12 @@ CARPET_LENGTH = 50.0   # m drawn beyond `carpet_at` (the physics' carpet goes on
 
 def frames(qpos: np.ndarray, every: int = 8, width: int = 320, height: int = 240,
            physics: body.Physics | None = None, carpet_at: float | None = None,
-           ground: np.ndarray | None = None) -> np.ndarray:
+           ground: np.ndarray | None = None, leg_scale: float | None = None) -> np.ndarray:
     """(F, height, width, 3) uint8 images of recorded (T, 15) poses, one per `every` steps; the
-    floor from `carpet_at` on drawn as carpet (`Config.carpet_at`), if given, and the rough
-    ground of heights `ground` (`replay.Trajectory.ground`), if given."""
-    m = body.load_mj_model(terrain="flat" if ground is None else "rough")
+    floor from `carpet_at` on drawn as carpet (`Config.carpet_at`), if given, the rough ground
+    of heights `ground` (`replay.Trajectory.ground`), if given, and the legs `leg_scale` times
+    the asset's (`Config.leg_scale`)."""
+    m = body.load_mj_model(terrain="flat" if ground is None else "rough", leg_scale=leg_scale)
     if physics is not None:
         m = body.apply_physics_native(m, physics)
     if ground is not None:   # before the renderer is made: it uploads the height field then
@@ -157,5 +158,5 @@ def render(cfg, genome, path: str | os.PathLike, engine: str = "native", fps: fl
     traj = replay_lib.replay(cfg, genome, engine=engine, perturb=perturb)
     qpos = traj.qpos if seconds is None else traj.qpos[: int(round(seconds / TIMESTEP))]
     images = frames(qpos, every, width, height, body.physics_from_config(cfg), cfg.carpet_at,
-                    traj.ground)
+                    traj.ground, cfg.leg_scale)
     return write(images, path, 1.0 / (every * TIMESTEP))

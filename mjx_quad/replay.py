@@ -190,7 +190,7 @@ def distances(cfg, genome, pert: rollout.Perturbation, engine: str = "native",
     bad = _unstable(q, v, rec["peak_speed_sq"])
     if cfg.task == "turn":
         return np.where(bad, 0.0, pert.steer * rec["turn"]), bad
-    x0 = np.float32(body.start_pose(cfg.task)[0][0])
+    x0 = np.float32(body.start_pose(cfg.task, cfg.leg_scale)[0][0])
     return np.where(bad, 0.0, q[:, 0] - x0), bad
 
 
@@ -288,7 +288,7 @@ def _native(cfg, genomes: np.ndarray, pert: rollout.Perturbation, phys: body.Phy
     mus = [(float(m.pair_friction[0, 0]), float(phys.carpet_friction) * float(s))
            for m, s in zip(models, pert.friction_scale)]
     legs = _legs(base)
-    qpos0, qvel0 = body.start_pose(cfg.task)
+    qpos0, qvel0 = body.start_pose(cfg.task, cfg.leg_scale)
     # the start state as rollout builds it, in float32, then widened for the C engine
     datas = []
     for j, m in enumerate(models):

@@ -150,10 +150,11 @@ def _warp_graph_mode(on_gpu: bool):
 def make_mjx_model(cfg, mj_model=None):
     """The config's MJX model (solver settings and `cfg.impl` applied), from the default asset if
     not given."""
-    if mj_model is not None and cfg.head_mass is not None:
-        raise ConfigError(f"Config.head_mass={cfg.head_mass!r} reshapes the package's asset; "
-                          "a model of your own carries its head's mass in its MJCF (leave "
-                          "head_mass None)")
+    for name in ("head_mass", "leg_scale"):
+        if mj_model is not None and getattr(cfg, name) is not None:
+            raise ConfigError(f"Config.{name}={getattr(cfg, name)!r} reshapes the package's "
+                              f"asset; a model of your own carries its body in its MJCF (leave "
+                              f"{name} None)")
     m = body.configure(mj_model if mj_model is not None else body.load_for(cfg), cfg)
     if cfg.impl == "jax":
         return mjx.put_model(m)
@@ -239,7 +240,7 @@ def trial_start(cfg, mx, phys, d0, pert_qpos, pert_qvel, friction_scale=None, te
          else body.apply_physics(mx, phys, friction_scale))
     if cfg.terrain == "rough":
         m = terrain.on_rough_ground(m, terrain_seed, phys.rough_height)
-    qpos0, qvel0 = body.start_pose(cfg.task)
+    qpos0, qvel0 = body.start_pose(cfg.task, cfg.leg_scale)
     qpos0 = jnp.asarray(qpos0, jnp.float32).at[7:15].add(pert_qpos)
     qvel0 = jnp.asarray(qvel0, jnp.float32).at[6:14].add(pert_qvel)
     return loop_inputs(m), d0.replace(qpos=qpos0, qvel=qvel0)
@@ -297,7 +298,8 @@ def _trial(cfg, mx, phys, d0, genome, pert_qpos, pert_qvel, friction_scale, terr
         fitness = jnp.maximum(distance, 0.0) ** 2
     else:
         mean_h = acc / (steps - half)
-        frac = (mean_h - body.FOLDED_HEIGHT) / (body.STAND_HEIGHT - body.FOLDED_HEIGHT)
+        low, high = body.folded_height(cfg.leg_scale), body.stand_height(cfg.leg_scale)
+        frac = (mean_h - low) / (high - low)
         fitness = jnp.clip(frac, 0.0, 1.5)
     fitness = jnp.where(unstable, 0.0, fitness)
     return Outcome(distance=distance, fitness=fitness, unstable=unstable)

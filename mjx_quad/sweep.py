@@ -171,7 +171,9 @@ def evolve_runs(configs: Sequence[Config], progress: Callable[[str], None] | Non
         if program_key(c) != base:
             raise ValueError("runs of one program may differ only in seed and "
                              f"{list(ARRAY_FIELDS)}; got {c} vs {configs[0]}")
-    for line in dict.fromkeys(filter(None, map(evolution.identical_trials_warning, configs))):
+    lines = [*map(evolution.identical_trials_warning, configs),
+             evolution.unused_ls_warning(base, evolution._default_model(base))]
+    for line in dict.fromkeys(filter(None, lines)):
         (progress or warnings.warn)(line)
     devices = list(devices or jax.local_devices())
     nd = len(devices)

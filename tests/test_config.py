@@ -39,6 +39,7 @@ def test_other_symmetries_sizes():
     ("task", "run"), ("symmetry", "radial"), ("hidden", 0), ("trials", 0), ("mutation_rate", 1.5),
     ("init_period", (1.0, 0.5)), ("seed", -1), ("population", 2.5), ("friction", float("nan")),
     ("head_mass", 0.0), ("head_mass", 6.0), ("head_mass", float("inf")),
+    ("leg_scale", 0.4), ("leg_scale", 2.5), ("leg_scale", "long"),
 ])
 def test_invalid_values_name_the_field(field, value):
     kwargs = {field: value}

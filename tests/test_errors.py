@@ -100,6 +100,8 @@ INVALID = {
                               st.floats(0, 0.1).filter(lambda v: v != 0.02)),
     "head_mass": st.one_of(st.floats(-1e6, 0.0), st.floats(5.0000001, 1e6), st.just(math.nan),
                            st.just(math.inf), st.booleans(), st.text(max_size=3)),
+    "leg_scale": st.one_of(st.floats(-1e6, 0.4999999), st.floats(2.0000001, 1e6), st.just(math.nan),
+                           st.booleans(), st.text(max_size=3)),
     "trial_seconds": st.one_of(_bad_pos, st.floats(1e-9, 0.0024)),   # under one 5 ms time step
     "pitch": st.one_of(st.floats(0.4500001, 100), st.floats(-100, -0.4500001), st.just(math.inf)),
     "init_period": st.one_of(st.tuples(st.floats(1.3, 3.9), st.floats(0.1, 1.2)).filter(lambda t: t[0] > t[1]),
@@ -151,11 +153,13 @@ _input_tuples = st.lists(st.sampled_from(sorted(INPUTS)), min_size=1, max_size=6
        symmetry=st.sampled_from(["two_networks", "single", "shared_outputs"]),
        task=st.sampled_from(["walk", "stand"]), trials=st.integers(1, 8), seed=st.integers(0, 2**31 - 1),
        rate=st.floats(0, 1), every=st.integers(0, 100), period=st.floats(0.1, 4.0),
-       rough=st.one_of(st.none(), st.floats(0, 0.1)), neural=st.booleans())
+       rough=st.one_of(st.none(), st.floats(0, 0.1)), neural=st.booleans(),
+       legs=st.one_of(st.none(), st.floats(0.5, 2.0)))
 def test_random_valid_configs_are_accepted(population, elite, seconds, friction, pitch, strength,
                                            inputs, hidden, symmetry, task, trials, seed, rate,
-                                           every, period, rough, neural):
-    ground = {} if rough is None else {"terrain": "rough", "rough_height": rough}
+                                           every, period, rough, neural, legs):
+    ground = {"leg_scale": legs} if rough is None else {"terrain": "rough", "rough_height": rough,
+                                                         "leg_scale": legs}
     if neural:   # the neural CPG: two networks, no square-wave input
         names = INPUT_PRESETS.get(inputs, inputs)
         inputs = tuple(n for n in names if n != "oscillator") or ("bias",)
@@ -305,6 +309,18 @@ def test_identical_trials_are_flagged_and_grid_seeds_refused():
     assert evolution.identical_trials_warning(TINY) is None
     with pytest.raises(ConfigError, match="grid.seed"):
         grid_points({"seed": [1, 2]})
+
+
+def test_ls_iterations_unused_by_the_exact_line_search_are_flagged():
+    """ls_iterations under the exact line search (the GPU's default) would change nothing: warned,
+    naming the field; with MJX's zoom search, or at the default, no warning."""
+    mx = evolution._default_model(TINY)
+    line = evolution.unused_ls_warning(dataclasses.replace(TINY, ls_iterations=3,
+                                                           line_search="exact"), mx)
+    assert line and "ls_iterations=3" in line and "zoom" in line
+    assert evolution.unused_ls_warning(dataclasses.replace(
+        TINY, ls_iterations=3, line_search="zoom"), mx) is None
+    assert evolution.unused_ls_warning(dataclasses.replace(TINY, line_search="exact"), mx) is None
 
 
 def test_unstable_retrials_are_named_in_the_result_line():
