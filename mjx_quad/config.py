@@ -208,7 +208,8 @@ class Config:
 ADDED_FIELDS = {"impl": "jax", "unroll_solver": None, "line_search": "zoom", "fused_newton": False,
                 "static_sums": False, "carpet_at": None, "carpet_friction": CARPET_FRICTION,
                 "terrain": "flat", "rough_height": ROUGH_HEIGHT, "head_mass": None,
-                "leg_scale": None, "rhythm": "square", "init_tau": INIT_TAU, "tau_bounds": TAU_BOUNDS}
+                "leg_scale": None, "rhythm": "square", "init_tau": INIT_TAU,
+                "tau_bounds": TAU_BOUNDS}
 
 # Fields that do not change what a run computes: a resumed run may set them differently.
 RESUME_FREE = ("checkpoint_every", "keep_checkpoints")
