@@ -29,6 +29,12 @@ def test_frames_are_not_blank_and_follow_the_robot():
     assert np.abs(f[0].astype(int) - f[2]).mean() > 1.0     # the pose shows
     with pytest.raises(render.RenderError, match="at most"):
         render.frames(poses, width=4000, height=100)
+    # longer legs (Config.leg_scale) are drawn as the physics has them: the same pose differs
+    pose = body.start_pose("walk", 1.5)[0][None]
+    long, short, again = (render.frames(pose, every=1, width=160, height=120, leg_scale=k)
+                          for k in (1.5, None, 1.5))
+    changed = lambda a, b: (np.abs(a[0].astype(int) - b[0]).max(-1) > 40).mean()
+    assert changed(long, again) == 0 and changed(long, short) > 0.002   # the legs' pixels
 
 
 def test_video_files(tmp_path):
