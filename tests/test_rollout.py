@@ -156,7 +156,8 @@ def test_a_flung_robot_is_unstable_though_it_ends_in_range(genomes, monkeypatch)
     over the trial (not the final state alone) marks it unstable, scored 0, in MJX and natively."""
     from mjx_quad import replay
     pose = body.start_pose
-    fling = lambda task: (pose(task)[0], np.r_[rollout.MAX_SPEED + 5.0, np.zeros(13)])
+    fling = lambda task, legs=None: (pose(task, legs)[0],
+                                     np.r_[rollout.MAX_SPEED + 5.0, np.zeros(13)])
     monkeypatch.setattr(body, "start_pose", fling)
     c = dataclasses.replace(TINY, trial_seconds=0.15)
     out = jax.jit(lambda g: rollout.simulate(c, rollout.make_mjx_model(c),
