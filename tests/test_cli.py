@@ -71,8 +71,8 @@ def test_cli_evolve_writes_result(tmp_path, capsys):
     assert "floor friction 0.2, pitch 0, joint strength 1 N m\n" in capsys.readouterr().out
     carpet = dataclasses.replace(TINY, carpet_at=0.5, carpet_friction=1.5)
     assert cli.world(carpet).endswith(", carpet of friction 1.5 from x = 0.5 m")
-    body = dataclasses.replace(TINY, head_mass=1.0, leg_scale=1.25)
-    assert cli.world(body).endswith(", head of 1 kg (the asset's 0.5), legs 1.25x the asset's")
+    shaped = dataclasses.replace(TINY, head_mass=1.0, leg_scale=1.25)
+    assert cli.world(shaped).endswith(", head of 1 kg (the asset's 0.5), legs 1.25x the asset's")
     # the last line's whole-process seconds: at least evolve's own, and read on Linux
     age = cli._process_age_s()
     assert age is not None and r.timing["wall_s"] <= age < 24 * 3600
