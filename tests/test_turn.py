@@ -117,3 +117,20 @@ def test_turn_evolution_records_turns_and_analyzes(tmp_path):
         assert cli.main(["render", str(tmp_path / "run"), "-o", str(video), "--steer", steer,
                          "--seconds", "0.3", "--size", "80x60", "--fps", "10"]) == 0
     assert videos[0].read_bytes() != videos[1].read_bytes()
+
+
+def test_saved_four_trial_turner_turns_both_ways():
+    """examples/turn4-cpu-seed0 (the turn preset with 4 trials a genome, seed 0, 60 generations
+    on a CPU) turns as asked both ways on the C engine, unperturbed: a guard on the steer input's
+    layout and sign and on the heading's unwrapping that a saved result carries."""
+    from pathlib import Path
+
+    from mjx_quad import Result
+    r = Result.load(Path(__file__).parents[1] / "examples" / "turn4-cpu-seed0")
+    assert r.config.task == "turn" and r.config.trials == 4
+    left = replay.replay(r.config, r.best_genome, engine="native")
+    right = replay.replay(r.config, r.best_genome, engine="native",
+                          perturb=replay.single_perturbation(steer=-1.0))
+    # when saved: +6.03 rad left and -3.52 rad right (analysis/summary.json)
+    assert left.turn > 4.0 and right.turn < -2.0, (left.turn, right.turn)
+    assert left.distance > 4.0 and right.distance > 2.0
