@@ -70,8 +70,7 @@ def main() -> None:
         r = Result.load(path)
         cfg, g = r.config, np.asarray(r.best_genome, np.float32)
         pert = analysis.perturbations(jax.random.PRNGKey(5), args.n, cfg.retrial_angle)
-        s = {e: analysis.summarize(*replay.distances(cfg, g, pert, engine=e))
-             for e in replay.ENGINES}
+        s = analysis.engine_summaries(cfg, g, pert)
         traj = replay.replay(cfg, g)
         hip = traj.joint_pos[len(traj.time) // 2:, 0]     # the front-left hip, second half
         walking = period_of(hip - hip.mean())

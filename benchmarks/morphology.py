@@ -31,8 +31,7 @@ def table(r: Result, pert, knob: str, values) -> None:
     for v in values:
         cfg = dataclasses.replace(r.config, **{field: None if v == asset else v})
         t = time.perf_counter()
-        s = {e: analysis.summarize(*replay.distances(cfg, r.best_genome, pert, engine=e))
-             for e in replay.ENGINES}
+        s = analysis.engine_summaries(cfg, r.best_genome, pert)
         cell = lambda e: f"{s[e]['mean']:.3f} +- {s[e]['std']:.3f}"
         print(f"| {v:g}{' (the asset)' if v == asset else ''} | {cell('native')} | "
               f"{cell('mjx')} | {analysis.agree(s['native'], s['mjx'])} | "

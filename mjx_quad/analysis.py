@@ -59,7 +59,12 @@ def engine_comparison(cfg, genome, n: int = 32, angle: float | None = None, key=
     """Distance summary of `genome` on each engine over the same n perturbed re-trials."""
     angle = cfg.retrial_angle if angle is None else angle
     key = jax.random.PRNGKey(cfg.seed + 104729) if key is None else key
-    pert = perturbations(key, n, angle)
+    return engine_summaries(cfg, genome, perturbations(key, n, angle), engines)
+
+
+def engine_summaries(cfg, genome, pert: rollout.Perturbation,
+                     engines=replay.ENGINES) -> dict[str, dict]:
+    """Distance summary of `genome` on each engine over the perturbed re-trials `pert`."""
     return {e: summarize(*replay.distances(cfg, genome, pert, engine=e)) for e in engines}
 
 

@@ -378,8 +378,7 @@ def unused_ls_warning(cfg: Config, mx) -> str | None:
     """A warning when `cfg.ls_iterations` is set but the line search that runs on `mx` is the
     exact one (`line_search="exact"`, the GPU's default), which takes no iterations: the setting
     would change nothing, silently."""
-    default = next(f.default for f in dataclasses.fields(Config) if f.name == "ls_iterations")
-    if (cfg.ls_iterations != default and cfg.impl == "jax"
+    if (cfg.ls_iterations != Config.ls_iterations and cfg.impl == "jax"
             and solver_loop.line_search_for(mx, cfg.line_search) == "exact"):
         return (f"warning: ls_iterations={cfg.ls_iterations} is unused: the exact line search "
                 "(line_search='exact', the GPU's default) finds its minimum in one pass; set "

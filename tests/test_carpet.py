@@ -134,8 +134,7 @@ def test_engines_agree_on_the_walkers_carpet():
     r = Result.load(WALKER)
     cfg = dataclasses.replace(r.config, carpet_at=1.0, carpet_friction=0.6)
     pert = analysis.perturbations(jax.random.PRNGKey(5), replay.MJX_BATCH, r.config.retrial_angle)
-    s = {e: analysis.summarize(*replay.distances(cfg, r.best_genome, pert, engine=e))
-         for e in replay.ENGINES}
+    s = analysis.engine_summaries(cfg, r.best_genome, pert)
     assert s["mjx"]["unstable"] == 0 and analysis.agree(s["native"], s["mjx"]), s
     flat = analysis.summarize(*replay.distances(r.config, r.best_genome, pert, engine="native"))
     assert max(s["native"]["mean"], s["mjx"]["mean"]) < 0.9 * flat["mean"]

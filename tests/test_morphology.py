@@ -43,8 +43,7 @@ def test_engines_agree_on_the_walker_with_a_heavier_head():
     r = Result.load(WALKER)
     cfg = dataclasses.replace(r.config, head_mass=1.0)
     pert = analysis.perturbations(jax.random.PRNGKey(5), replay.MJX_BATCH, r.config.retrial_angle)
-    s = {e: analysis.summarize(*replay.distances(cfg, r.best_genome, pert, engine=e))
-         for e in replay.ENGINES}
+    s = analysis.engine_summaries(cfg, r.best_genome, pert)
     assert s["mjx"]["unstable"] == 0 and analysis.agree(s["native"], s["mjx"]), s
     own = analysis.summarize(*replay.distances(r.config, r.best_genome, pert, engine="native"))
     assert max(s["native"]["mean"], s["mjx"]["mean"]) < 0.5 * own["mean"], (s, own)
@@ -95,8 +94,7 @@ def test_engines_agree_on_the_walker_with_longer_legs():
     r = Result.load(WALKER)
     cfg = dataclasses.replace(r.config, leg_scale=1.25)
     pert = analysis.perturbations(jax.random.PRNGKey(5), replay.MJX_BATCH, r.config.retrial_angle)
-    s = {e: analysis.summarize(*replay.distances(cfg, r.best_genome, pert, engine=e))
-         for e in replay.ENGINES}
+    s = analysis.engine_summaries(cfg, r.best_genome, pert)
     assert s["mjx"]["unstable"] == s["native"]["unstable"] == 0, s
     assert analysis.agree(s["native"], s["mjx"]), s
     own = analysis.summarize(*replay.distances(r.config, r.best_genome, pert, engine="native"))

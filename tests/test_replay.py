@@ -97,8 +97,7 @@ def test_engines_agree_over_perturbed_retrials(tiny_result):
     g = tiny_result.best_genome.copy()
     g[:TINY.num_weights] *= 4.0                     # a vigorous controller, so trials spread
     pert = analysis.perturbations(jax.random.PRNGKey(5), replay.MJX_BATCH, 0.1)
-    s = {e: analysis.summarize(*replay.distances(TINY, g, pert, engine=e))
-         for e in replay.ENGINES}
+    s = analysis.engine_summaries(TINY, g, pert)
     assert s["mjx"]["std"] > 1e-3 and s["native"]["std"] > 1e-3
     assert s["mjx"]["unstable"] == 0
     assert analysis.agree(s["native"], s["mjx"]), s
