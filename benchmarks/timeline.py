@@ -7,11 +7,16 @@ step's start (seconds since the process started) and its length.
     python benchmarks/timeline.py evolve --preset paper -o /tmp/paper
 
 The arguments are `mjx-quad`'s. The steps are timed by wrapping the functions `evolve` calls,
-so the run is the same run (the same programs and history).
+so the run is the same run (the same programs and history). JAX's own compile events (tracing,
+lowering to MLIR, XLA's compile, the persistent cache) are listed too, each with the thread it ran
+in, so that a chunk's time splits into compile and run. `--serial-backend` (first, before
+`mjx-quad`'s arguments) starts the backend on the first array, after the imports, as before
+session 27, instead of in `cli.start_backend`'s thread during them: an A/B of that overlap.
 """
 
 import functools
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -65,9 +70,49 @@ def wrap_chunks(evolution) -> None:
     evolution.run_chunks = run_chunks
 
 
+MIN_COMPILE_EVENT_S = 0.2   # JAX's compile events shorter than this are summed, not listed
+
+
+def listen_to_compiles(small: dict) -> None:
+    """Record JAX's compile-duration events (which end when they are reported)."""
+    import jax
+
+    def on_duration(event: str, duration: float, **_) -> None:
+        if "compile" not in event and "cache" not in event:
+            return
+        name = event.rsplit("/", 1)[-1]
+        if duration < MIN_COMPILE_EVENT_S:
+            small[name] = small.get(name, 0.0) + duration
+            return
+        where = threading.current_thread().name
+        EVENTS.append((f"  jax: {name} ({where})", now() - duration, duration))
+
+    jax.monitoring.register_event_duration_secs_listener(on_duration)
+
+
 def main(argv: list[str]) -> int:
+    serial = argv[:1] == ["--serial-backend"]
+    argv = argv[1:] if serial else argv
     EVENTS.append(("interpreter start-up and the package's light import", 0.0, now()))
-    timed_import("jax")
+    jax = timed_import("jax")
+    small: dict[str, float] = {}
+    listen_to_compiles(small)
+    devices = jax.devices
+
+    def timed_devices(*args, **kwargs):   # the backend's start, in cli.start_backend's thread
+        t = now()
+        try:
+            return devices(*args, **kwargs)
+        finally:
+            if threading.current_thread() is not threading.main_thread():
+                EVENTS.append(("  jax.devices in start_backend's thread (the backend starts)",
+                               t, now() - t))
+
+    jax.devices = timed_devices
+    if serial:
+        cli.start_backend = lambda: None
+    else:
+        cli.start_backend()   # where `mjx-quad evolve` starts it: after importing JAX
     timed_import("mujoco")
     timed_import("mjx_quad.mjx_import")   # MJX
     evolution = timed_import("mjx_quad.evolution")
@@ -92,6 +137,8 @@ def main(argv: list[str]) -> int:
     print("\n| step | start (s) | length (s) |\n|---|---|---|")
     for label, start, length in sorted(EVENTS, key=lambda e: e[1]):
         print(f"| {label} | {start:.2f} | {length:.2f} |")
+    for name, total in sorted(small.items()):
+        print(f"| jax: {name}, events under {MIN_COMPILE_EVENT_S} s (sum) | | {total:.2f} |")
     print(f"| **until the table** | | **{now():.2f}** |")
     return rc
 

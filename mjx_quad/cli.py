@@ -10,6 +10,7 @@ import dataclasses
 import os
 import signal
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -156,6 +157,7 @@ def _evolve(args) -> int:
     print(f"mjx-quad: {what}: population {cfg.population}, {cfg.generations} "
           f"generations, {cfg.trial_seconds:g} s trials x {cfg.trials}, inputs {cfg.inputs} "
           f"({cfg.num_weights} weights), seed {cfg.seed} -> {out}", flush=True)
+    start_backend()
     from mjx_quad.evolution import evolve
     try:
         result = evolve(cfg, progress=lambda line: print(line, flush=True), checkpoint_dir=out,
@@ -177,6 +179,31 @@ def _evolve(args) -> int:
           + ("" if age is None else f"; {age:.0f} s since the process started, imports and all")
           + ")")
     return 0
+
+
+_BACKEND: list[threading.Thread] = []   # the thread `start_backend` started, once
+
+
+def start_backend() -> None:
+    """Start JAX's default backend in a thread, once the options are known to be good.
+
+    On a GPU machine the backend's start (CUDA's libraries, context and streams: 4.7 s on an
+    H100, benchmarks/RESULTS.md, session 26) otherwise waits for the imports of MuJoCo, MJX,
+    orbax and the package (5.7 s), which need none of it; in a thread, most of it runs while they
+    do (its C++ side releases the GIL). The backend is the same, so results do not change. An
+    error in the thread is dropped: the main thread's first array meets it again and raises it."""
+    if _BACKEND:
+        return
+    import jax   # the main thread imports JAX: a second importer would only wait for it
+
+    def devices():
+        try:
+            jax.devices()
+        except Exception:   # noqa: BLE001  (raised again, where it belongs, by the main thread)
+            pass
+
+    _BACKEND.append(threading.Thread(target=devices, name="mjx-quad-backend", daemon=True))
+    _BACKEND[0].start()
 
 
 def _process_age_s() -> float | None:
@@ -241,6 +268,7 @@ def _sweep(args) -> int:
                               "or choose another -o")
     print(f"mjx-quad sweep {spec.name}: grid {spec.grid}, {len(spec.seeds)} seeds, "
           f"{spec.config.generations} generations -> {out}", flush=True)
+    start_backend()
     try:
         sr = sweep(spec.config, spec.grid, spec.seeds, name=spec.name, max_runs=args.max_runs,
                    progress=lambda line: print(line, flush=True), checkpoint_dir=out,
