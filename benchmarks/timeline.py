@@ -9,9 +9,11 @@ step's start (seconds since the process started) and its length.
 The arguments are `mjx-quad`'s. The steps are timed by wrapping the functions `evolve` calls,
 so the run is the same run (the same programs and history). JAX's own compile events (tracing,
 lowering to MLIR, XLA's compile, the persistent cache) are listed too, each with the thread it ran
-in, so that a chunk's time splits into compile and run. `--serial-backend` (first, before
-`mjx-quad`'s arguments) starts the backend on the first array, after the imports, as before
-session 27, instead of in `cli.start_backend`'s thread during them: an A/B of that overlap.
+in, so that a chunk's time splits into compile and run. Two switches, before `mjx-quad`'s
+arguments, undo session 27's levers for an A/B: `--serial-backend` starts the backend on the
+first array, after the imports, instead of in `cli.start_backend`'s thread during them;
+`--foreground-cache` leaves JAX's persistent-cache writes inside the compiling call
+(`xla.cache_writes_in_background` off).
 """
 
 import functools
@@ -40,8 +42,9 @@ def timed_import(name: str):
     return module
 
 
-def wrap(owner, attr: str, label: str | None = None) -> None:
-    """Replace `owner.attr` with a timed version (a generator's time counts until it ends)."""
+def wrap(owner, attr: str, label: str | None = None, thread: bool = False) -> None:
+    """Replace `owner.attr` with a timed version (a generator's time counts until it ends);
+    `thread` adds the name of the thread it ran in to the label."""
     fn = getattr(owner, attr)
     label = label or attr
 
@@ -51,7 +54,8 @@ def wrap(owner, attr: str, label: str | None = None) -> None:
         try:
             return fn(*args, **kwargs)
         finally:
-            EVENTS.append((label, t, now() - t))
+            where = f" ({threading.current_thread().name})" if thread else ""
+            EVENTS.append((label + where, t, now() - t))
 
     setattr(owner, attr, timed)
 
@@ -88,11 +92,16 @@ def listen_to_compiles(small: dict) -> None:
         EVENTS.append((f"  jax: {name} ({where})", now() - duration, duration))
 
     jax.monitoring.register_event_duration_secs_listener(on_duration)
+    from jax._src import compilation_cache, compiler   # private: timed only if still there
+    for owner, attr in ((compiler, "_cache_write"), (compilation_cache, "compress_executable")):
+        if hasattr(owner, attr):
+            wrap(owner, attr, f"  jax: {attr} (the persistent cache's write)", thread=True)
 
 
 def main(argv: list[str]) -> int:
-    serial = argv[:1] == ["--serial-backend"]
-    argv = argv[1:] if serial else argv
+    serial = "--serial-backend" in argv[:2]
+    foreground = "--foreground-cache" in argv[:2]
+    argv = argv[serial + foreground:]
     EVENTS.append(("interpreter start-up and the package's light import", 0.0, now()))
     jax = timed_import("jax")
     small: dict[str, float] = {}
@@ -109,8 +118,11 @@ def main(argv: list[str]) -> int:
                                t, now() - t))
 
     jax.devices = timed_devices
+    from mjx_quad import xla
+    if foreground:
+        xla.cache_writes_in_background = lambda: False
     if serial:
-        cli.start_backend = lambda: None
+        cli.start_backend = xla.cache_writes_in_background
     else:
         cli.start_backend()   # where `mjx-quad evolve` starts it: after importing JAX
     timed_import("mujoco")

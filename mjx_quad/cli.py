@@ -185,7 +185,8 @@ _BACKEND: list[threading.Thread] = []   # the thread `start_backend` started, on
 
 
 def start_backend() -> None:
-    """Start JAX's default backend in a thread, once the options are known to be good.
+    """Start JAX's default backend in a thread, once the options are known to be good, and
+    write the persistent compile cache in the background (`xla.cache_writes_in_background`).
 
     On a GPU machine the backend's start (CUDA's libraries, context and streams: 4.7 s on an
     H100, benchmarks/RESULTS.md, session 26) otherwise waits for the imports of MuJoCo, MJX,
@@ -204,6 +205,8 @@ def start_backend() -> None:
 
     _BACKEND.append(threading.Thread(target=devices, name="mjx-quad-backend", daemon=True))
     _BACKEND[0].start()
+    from mjx_quad import xla
+    xla.cache_writes_in_background()
 
 
 def _process_age_s() -> float | None:
