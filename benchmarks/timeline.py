@@ -42,9 +42,11 @@ def timed_import(name: str):
     return module
 
 
-def wrap(owner, attr: str, label: str | None = None, thread: bool = False) -> None:
+def wrap(owner, attr: str, label: str | None = None, thread: bool = False,
+         min_s: float = 0.0) -> None:
     """Replace `owner.attr` with a timed version (a generator's time counts until it ends);
-    `thread` adds the name of the thread it ran in to the label."""
+    `thread` adds the name of the thread it ran in to the label; calls under `min_s` go
+    unlisted."""
     fn = getattr(owner, attr)
     label = label or attr
 
@@ -55,7 +57,8 @@ def wrap(owner, attr: str, label: str | None = None, thread: bool = False) -> No
             return fn(*args, **kwargs)
         finally:
             where = f" ({threading.current_thread().name})" if thread else ""
-            EVENTS.append((label + where, t, now() - t))
+            if now() - t >= min_s:
+                EVENTS.append((label + where, t, now() - t))
 
     setattr(owner, attr, timed)
 
@@ -95,7 +98,8 @@ def listen_to_compiles(small: dict) -> None:
     from jax._src import compilation_cache, compiler   # private: timed only if still there
     for owner, attr in ((compiler, "_cache_write"), (compilation_cache, "compress_executable")):
         if hasattr(owner, attr):
-            wrap(owner, attr, f"  jax: {attr} (the persistent cache's write)", thread=True)
+            wrap(owner, attr, f"  jax: {attr} (the persistent cache's write)", thread=True,
+                 min_s=0.01)
 
 
 def main(argv: list[str]) -> int:
@@ -103,21 +107,10 @@ def main(argv: list[str]) -> int:
     foreground = "--foreground-cache" in argv[:2]
     argv = argv[serial + foreground:]
     EVENTS.append(("interpreter start-up and the package's light import", 0.0, now()))
-    jax = timed_import("jax")
+    timed_import("jax")
     small: dict[str, float] = {}
     listen_to_compiles(small)
-    devices = jax.devices
-
-    def timed_devices(*args, **kwargs):   # the backend's start, in cli.start_backend's thread
-        t = now()
-        try:
-            return devices(*args, **kwargs)
-        finally:
-            if threading.current_thread() is not threading.main_thread():
-                EVENTS.append(("  jax.devices in start_backend's thread (the backend starts)",
-                               t, now() - t))
-
-    jax.devices = timed_devices
+    wrap(cli, "_warm_backend", "  the backend's start, first array and compile", thread=True)
     from mjx_quad import xla
     if foreground:
         xla.cache_writes_in_background = lambda: False

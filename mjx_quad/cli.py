@@ -188,25 +188,28 @@ def start_backend() -> None:
     """Start JAX's default backend in a thread, once the options are known to be good, and
     write the persistent compile cache in the background (`xla.cache_writes_in_background`).
 
-    On a GPU machine the backend's start (CUDA's libraries, context and streams: 4.7 s on an
-    H100, benchmarks/RESULTS.md, session 26) otherwise waits for the imports of MuJoCo, MJX,
-    orbax and the package (5.7 s), which need none of it; in a thread, most of it runs while they
-    do (its C++ side releases the GIL). The backend is the same, so results do not change. An
-    error in the thread is dropped: the main thread's first array meets it again and raises it."""
+    On a GPU machine the backend's start (CUDA's libraries, context and streams, the first
+    array, the first compile: 2.4-4.7 s, benchmarks/RESULTS.md, sessions 26-27) otherwise waits
+    for the imports of MuJoCo, MJX, orbax and the package (3-6 s), which need none of it; in a
+    thread, it runs while they do. The backend is the same, so results do not change."""
     if _BACKEND:
         return
-    import jax   # the main thread imports JAX: a second importer would only wait for it
+    import jax  # noqa: F401  (the main thread imports JAX: a second importer would only wait)
 
-    def devices():
-        try:
-            jax.devices()
-        except Exception:   # noqa: BLE001  (raised again, where it belongs, by the main thread)
-            pass
-
-    _BACKEND.append(threading.Thread(target=devices, name="mjx-quad-backend", daemon=True))
+    _BACKEND.append(threading.Thread(target=_warm_backend, name="mjx-quad-backend", daemon=True))
     _BACKEND[0].start()
     from mjx_quad import xla
     xla.cache_writes_in_background()
+
+
+def _warm_backend() -> None:
+    """The backend's start, the first array and the first compile (`start_backend`'s thread).
+    An error here is dropped: the main thread's first array meets it again and raises it."""
+    import jax
+    try:
+        jax.jit(lambda x: x + 1)(jax.numpy.zeros(1)).block_until_ready()
+    except Exception:   # noqa: BLE001  (raised again, where it belongs, by the main thread)
+        pass
 
 
 def _process_age_s() -> float | None:
