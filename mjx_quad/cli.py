@@ -191,7 +191,9 @@ def start_backend() -> None:
     On a GPU machine the backend's start (CUDA's libraries, context and streams, the first
     array, the first compile: 2.4-4.7 s, benchmarks/RESULTS.md, sessions 26-27) otherwise waits
     for the imports of MuJoCo, MJX, orbax and the package (3-6 s), which need none of it; in a
-    thread, it runs while they do. The backend is the same, so results do not change."""
+    thread, it runs while they do. Both want Python's lock, so the imports slow down and the
+    net gain is smaller: the first program started 0.65 s sooner on average on an H200. The
+    backend is the same, so results do not change."""
     if _BACKEND:
         return
     import jax  # noqa: F401  (the main thread imports JAX: a second importer would only wait)

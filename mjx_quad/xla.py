@@ -82,8 +82,9 @@ def cache_writes_in_background() -> bool:
 
     JAX writes a newly compiled program to the cache (serialising the executable) inside the
     call that compiled it, before that call hands the program to the device, so the device waits
-    for the disk: 3.8 s for the paper run's chunk program on a GPU (benchmarks/RESULTS.md,
-    session 27). Here the call returns at once and one worker writes each program meanwhile;
+    for the disk: 0.2-0.3 s for the paper run's chunk program on an H200, 0.7 s on a 2-core CPU
+    (benchmarks/RESULTS.md, session 27). Here the call returns at once and one worker writes each
+    program meanwhile;
     the process waits for pending writes when it exits, so none is lost. The programs are the
     same, cached or not. Goes through JAX's private `compiler._cache_write`: where a JAX lacks
     it, writes stay where they were and this returns False."""
