@@ -198,7 +198,9 @@ def start_backend() -> None:
         return
     import jax  # noqa: F401  (the main thread imports JAX: a second importer would only wait)
 
-    _BACKEND.append(threading.Thread(target=_warm_backend, name="mjx-quad-backend", daemon=True))
+    # not a daemon: a process that ends at once (a bad asset, say) waits for the backend's start
+    # rather than tearing JAX down under it
+    _BACKEND.append(threading.Thread(target=_warm_backend, name="mjx-quad-backend"))
     _BACKEND[0].start()
     from mjx_quad import xla
     xla.cache_writes_in_background()

@@ -84,10 +84,9 @@ def cache_writes_in_background() -> bool:
     call that compiled it, before that call hands the program to the device, so the device waits
     for the disk: 0.2-0.3 s for the paper run's chunk program on an H200, 0.7 s on a 2-core CPU
     (benchmarks/RESULTS.md, session 27). Here the call returns at once and one worker writes each
-    program meanwhile;
-    the process waits for pending writes when it exits, so none is lost. The programs are the
-    same, cached or not. Goes through JAX's private `compiler._cache_write`: where a JAX lacks
-    it, writes stay where they were and this returns False."""
+    program meanwhile; the process waits for pending writes when it exits, so none is lost. The
+    programs are the same, cached or not. Goes through JAX's private `compiler._cache_write`:
+    where a JAX lacks it, writes stay where they were and this returns False."""
     from jax._src import compiler
 
     inner = getattr(compiler, "_cache_write", None)
@@ -113,8 +112,3 @@ def cache_writes_in_background() -> bool:
     compiler._cache_write = write
     return True
 
-
-def wait_cache_writes() -> None:
-    """Block until the writes `cache_writes_in_background` has queued are on disk."""
-    for pool in _CACHE_WRITER:
-        pool.submit(lambda: None).result()

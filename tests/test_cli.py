@@ -103,3 +103,15 @@ def test_set_values_parse_as_config_fields_expect():
     assert parsed == {"friction": 0.5, "fused_newton": True, "line_search": None,
                       "unroll_solver": None, "impl": "warp",
                       "period_bounds": (0.5, 4), "task": "stand"}
+
+
+def test_start_backend_once():
+    """`start_backend` (called by `evolve` and `sweep` once their options are good) starts one
+    thread however often it is called, and routes JAX's cache writes through the worker."""
+    from jax._src import compiler
+    cli.start_backend()
+    cli.start_backend()
+    assert len(cli._BACKEND) == 1 and not cli._BACKEND[0].daemon
+    cli._BACKEND[0].join(120)
+    assert not cli._BACKEND[0].is_alive()
+    assert getattr(compiler._cache_write, "__wrapped__", None) is not None
