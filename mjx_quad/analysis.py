@@ -23,7 +23,7 @@ from pathlib import Path
 import jax
 import numpy as np
 
-from mjx_quad import evolution, gait, plots, replay, rollout
+from mjx_quad import evolution, gait, morphology, plots, replay, rollout
 from mjx_quad.config import CARPET_FRICTION, RHYTHM_GENES, ROUGH_HEIGHT, TIMESTEP
 from mjx_quad.result import write_atomic
 
@@ -159,7 +159,8 @@ def analyze(result, out_dir: str | os.PathLike, engine: str = "native",
             compare=replay.ENGINES, n: int = 32, period_n: int = 8,
             log=print) -> dict:
     """Write every picture of a result into `out_dir` and return (and write) the summary."""
-    cfg, genome = result.config, np.asarray(result.best_genome, np.float32)
+    # co-evolved legs: the champion's body as a fixed leg_scale (`morphology.fixed`)
+    cfg, genome = morphology.fixed(result.config, np.asarray(result.best_genome, np.float32))
     for e in (engine, *compare):
         replay.check_engine(e)
     for name, v in (("n", n), ("period_n", period_n)):

@@ -143,8 +143,10 @@ def folded_height(leg_scale: float | None = None) -> float:
 
 
 def load_for(cfg) -> mujoco.MjModel:
-    """`load_mj_model` of the package's asset for a config (its terrain, head and legs)."""
-    return load_mj_model(terrain=cfg.terrain, head_mass=cfg.head_mass, leg_scale=cfg.leg_scale)
+    """`load_mj_model` of the package's asset for a config (its terrain, head and legs; with
+    co-evolved legs the first choice's, which `morphology.body_of` turns into any other's)."""
+    legs = cfg.leg_scale if cfg.leg_choices is None else float(cfg.leg_choices[0])
+    return load_mj_model(terrain=cfg.terrain, head_mass=cfg.head_mass, leg_scale=legs)
 
 
 def has_rough_ground(m) -> bool:

@@ -238,6 +238,9 @@ def _show(args) -> int:
     print(f"best fitness {r.best_fitness:.4f} (generation {r.best_generation}); re-trials: "
           f"{r.fragility['mean']:.3f} +- {r.fragility['std']:.3f} {c.unit}")
     print(world(c))
+    if c.leg_choices is not None:
+        from mjx_quad import morphology
+        print(f"the best genome's legs: {morphology.choice(c, r.best_genome):g}x the asset's")
     return 0
 
 
@@ -254,6 +257,8 @@ def world(c) -> str:
         line += f", head of {c.head_mass:g} kg (the asset's 0.5)"
     if c.leg_scale is not None:
         line += f", legs {c.leg_scale:g}x the asset's"
+    if c.leg_choices is not None:
+        line += f", legs co-evolved from {', '.join(f'{k:g}' for k in c.leg_choices)}x the asset's"
     return line
 
 

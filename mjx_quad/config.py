@@ -91,6 +91,8 @@ class Config:
                                          # work); None: the asset's 0.5 kg, as in the paper
     leg_scale: float | None = None       # every thigh and shin this many times as long (their
                                          # mass too; morphology); None: the asset's legs
+    leg_choices: tuple[float, ...] | None = None   # co-evolved legs: leg_scale values a genome
+                                         # chooses from with one more gene (mjx_quad.morphology)
     solver_iterations: int = 4
     ls_iterations: int = 6
     unroll: int = 1                      # time steps per iteration of the trial's lax.scan
@@ -153,10 +155,15 @@ class Config:
         return self.num_networks * per_net
 
     @property
-    def genome_size(self) -> int:
+    def controller_size(self) -> int:
         """Weights plus the three rhythm genes: the oscillator's period, left/right and front/rear
         offset, or (neural rhythm) tau and the left/right and front/rear couplings."""
         return self.num_weights + 3
+
+    @property
+    def genome_size(self) -> int:
+        """The controller's genes, then, with `leg_choices`, the legs' gene."""
+        return self.controller_size + (self.leg_choices is not None)
 
     @property
     def num_elites(self) -> int:
@@ -198,8 +205,9 @@ class Config:
         for name in ("init_period", "period_bounds", "init_tau", "tau_bounds"):
             if name in d:
                 d[name] = tuple(d[name])
-        if isinstance(d.get("inputs"), list):
-            d["inputs"] = tuple(d["inputs"])
+        for name in ("inputs", "leg_choices"):
+            if isinstance(d.get(name), list):
+                d[name] = tuple(d[name])
         return cls(**d)
 
 
@@ -209,7 +217,7 @@ ADDED_FIELDS = {"impl": "jax", "unroll_solver": None, "line_search": "zoom", "fu
                 "static_sums": False, "carpet_at": None, "carpet_friction": CARPET_FRICTION,
                 "terrain": "flat", "rough_height": ROUGH_HEIGHT, "head_mass": None,
                 "leg_scale": None, "rhythm": "square", "init_tau": INIT_TAU,
-                "tau_bounds": TAU_BOUNDS}
+                "tau_bounds": TAU_BOUNDS, "leg_choices": None}
 
 # Fields that do not change what a run computes: a resumed run may set them differently.
 RESUME_FREE = ("checkpoint_every", "keep_checkpoints")
@@ -331,6 +339,20 @@ def _validate(c: Config) -> None:
     lo, hi = LEG_SCALE_RANGE
     if c.leg_scale is not None and (not _is_num(c.leg_scale) or not lo <= c.leg_scale <= hi):
         _fail("leg_scale", c.leg_scale, f"None (the asset's legs) or a factor in [{lo}, {hi}]")
+    if c.leg_choices is not None:
+        k = c.leg_choices
+        if (not isinstance(k, tuple) or len(k) < 2 or not all(_is_num(v) for v in k)
+                or not all(lo <= v <= hi for v in k) or list(k) != sorted(set(k))):
+            _fail("leg_choices", k, f"None, or a tuple of at least 2 increasing leg scales in "
+                                    f"[{lo}, {hi}], e.g. (0.75, 1.0, 1.25)")
+        if c.leg_scale is not None:
+            _fail("leg_choices", k, "None with leg_scale set (the genes choose the legs)")
+        if c.impl != "jax":
+            _fail("leg_choices", k, "None with impl='warp' (each robot's own body arrays are "
+                                    "MJX-JAX's)")
+        if c.terrain != "flat":
+            _fail("leg_choices", k, "None with terrain='rough' (MJX sizes its height-field "
+                                    "collision by each body's legs, a constant of the program)")
     _check_gene_range(c, "init_period", "period_bounds", lambda low: 0 < low, "0 < low")
     if c.rhythm not in RHYTHMS:
         _fail("rhythm", c.rhythm, f"one of {RHYTHMS}")
@@ -375,3 +397,6 @@ def _validate(c: Config) -> None:
     if c.task == "turn" and "steer" not in c.input_names:
         _fail("inputs", c.inputs, "a set that includes 'steer' with task='turn' (without the "
               "command a network cannot tell a left turn from a right one)")
+    if c.leg_choices is not None and "limb_length" in c.input_names:
+        _fail("inputs", c.inputs, "a set without 'limb_length' with leg_choices (each robot's own "
+              "limbs as an input is not built yet)")

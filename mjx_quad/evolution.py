@@ -75,9 +75,9 @@ def init_state(cfg: Config, key=None) -> GAState:
 
 @functools.lru_cache(maxsize=16)
 def _init_program(n: int, num_weights: int):
-    def init(key, scale, lo, hi, lo2, hi2):
+    def init(key, scale, lo, hi, lo2, hi2, legs_hi):
         key, k_init = jax.random.split(key)
-        pop = ga.random_genomes(k_init, n, num_weights, scale, lo, hi, lo2, hi2)
+        pop = ga.random_genomes(k_init, n, num_weights, scale, lo, hi, lo2, hi2, legs_hi)
         return GAState(population=pop, carried_fitness=jnp.zeros(n), carried=jnp.zeros(n, bool),
                        key=key, generation=jnp.int32(0), best_genome=pop[0],
                        best_fitness=jnp.float32(-1.0), best_generation=jnp.int32(-1),

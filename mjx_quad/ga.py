@@ -32,30 +32,41 @@ def init_population(cfg, key) -> jax.Array:
     """(population, genome_size) random genomes: weights onto the hidden layer (and, with the
     neural rhythm, recurrent weights) uniform in +-init_weight_scale, output weights uniform in
     +-init_output_scale, then the rhythm genes: period uniform in init_period and offsets in
-    [0, 1), or (neural) tau uniform in init_tau and couplings in +-init_weight_scale."""
+    [0, 1), or (neural) tau uniform in init_tau and couplings in +-init_weight_scale; then, with
+    co-evolved legs, the legs' gene uniform in [0, choices - 1] (`morphology`)."""
     return random_genomes(key, cfg.population, cfg.num_weights, *init_ranges(cfg))
 
 
-def init_ranges(cfg) -> tuple[np.ndarray, np.float32, np.float32, np.float32, np.float32]:
+def init_ranges(cfg) -> tuple[np.ndarray, np.float32, np.float32, np.float32, np.float32,
+                              np.float32]:
     """The config's initial ranges as arrays: (genome_size,) weight scales, the first rhythm
-    gene's bounds and the two others' (so that one compiled `random_genomes` serves any)."""
+    gene's bounds, the two others' and the legs' gene's top (so that one compiled
+    `random_genomes` serves any)."""
     scale = np.where(policy.output_weight_mask(cfg), cfg.init_output_scale, cfg.init_weight_scale)
     if cfg.rhythm == "neural":
         (lo, hi), (lo2, hi2) = cfg.init_tau, (-cfg.init_weight_scale, cfg.init_weight_scale)
     else:
         (lo, hi), (lo2, hi2) = cfg.init_period, (0.0, 1.0)
+    legs_hi = 0 if cfg.leg_choices is None else len(cfg.leg_choices) - 1
     return (scale.astype(np.float32), np.float32(lo), np.float32(hi), np.float32(lo2),
-            np.float32(hi2))
+            np.float32(hi2), np.float32(legs_hi))
 
 
-def random_genomes(key, n: int, num_weights: int, scale, lo, hi, lo2, hi2) -> jax.Array:
-    """`init_population` with the config's ranges as arguments (`init_ranges`)."""
+def random_genomes(key, n: int, num_weights: int, scale, lo, hi, lo2, hi2, legs_hi=0.0
+                   ) -> jax.Array:
+    """`init_population` with the config's ranges as arguments (`init_ranges`); a genome has
+    the legs' gene when `scale` is one longer than the controller's genes."""
     kw, kp, ko = jax.random.split(key, 3)
-    w = jax.random.uniform(kw, (n, scale.shape[0]), minval=-1.0, maxval=1.0) * scale
+    size = num_weights + 3   # the controller's genes: drawn alike with or without the legs' gene
+    w = jax.random.uniform(kw, (n, size), minval=-1.0, maxval=1.0) * scale[:size]
     period = jax.random.uniform(kp, (n,), minval=lo, maxval=hi)
     offsets = jax.random.uniform(ko, (n, 2), minval=lo2, maxval=hi2)
     w = w.at[:, num_weights].set(period)
-    return w.at[:, num_weights + 1:].set(offsets)
+    w = w.at[:, num_weights + 1:].set(offsets)
+    if scale.shape[0] > size:   # the legs' gene
+        legs = jax.random.uniform(jax.random.fold_in(key, 1), (n, 1), minval=0.0, maxval=legs_hi)
+        w = jnp.concatenate([w, legs], axis=1)
+    return w
 
 
 def selection_probabilities(fitness: jax.Array) -> jax.Array:
@@ -80,7 +91,8 @@ def mutate(cfg, key, genomes: jax.Array, params: GAParams) -> jax.Array:
     `mutation_scale`; the period is scaled by exp(N(0, mutation_scale / 4)) and kept inside
     `period_bounds`; phase offsets get N(0, mutation_scale / 4) and wrap into [0, 1). With the
     neural rhythm tau is scaled as the period is, inside `tau_bounds`, and the couplings mutate
-    as weights do."""
+    as weights do. The legs' gene (co-evolved legs) moves by N(0, mutation_scale) x
+    (choices - 1) / 4, inside [0, choices - 1]."""
     km, kn = jax.random.split(key)
     mask = jax.random.bernoulli(km, params.mutation_rate, genomes.shape)
     noise = jax.random.normal(kn, genomes.shape) * params.mutation_scale
@@ -89,12 +101,17 @@ def mutate(cfg, key, genomes: jax.Array, params: GAParams) -> jax.Array:
     neural = cfg.rhythm == "neural"
     lo, hi = cfg.tau_bounds if neural else cfg.period_bounds
     period = jnp.clip(genomes[:, nw] * jnp.exp(jnp.where(mask[:, nw], noise[:, nw] / 4, 0.0)), lo, hi)
+    r = slice(nw + 1, nw + 3)
     if neural:
-        offsets = genomes[:, nw + 1:] + jnp.where(mask[:, nw + 1:], noise[:, nw + 1:], 0.0)
+        offsets = genomes[:, r] + jnp.where(mask[:, r], noise[:, r], 0.0)
     else:
-        offsets = jnp.mod(genomes[:, nw + 1:] + jnp.where(mask[:, nw + 1:], noise[:, nw + 1:] / 4,
-                                                          0.0), 1.0)
-    return jnp.concatenate([w, period[:, None], offsets], axis=1)
+        offsets = jnp.mod(genomes[:, r] + jnp.where(mask[:, r], noise[:, r] / 4, 0.0), 1.0)
+    parts = [w, period[:, None], offsets]
+    if cfg.leg_choices is not None:
+        top = len(cfg.leg_choices) - 1
+        legs = genomes[:, nw + 3] + jnp.where(mask[:, nw + 3], noise[:, nw + 3] * top / 4, 0.0)
+        parts.append(jnp.clip(legs, 0.0, top)[:, None])
+    return jnp.concatenate(parts, axis=1)
 
 
 def rank(fitness: jax.Array) -> jax.Array:

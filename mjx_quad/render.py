@@ -20,7 +20,7 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-from mjx_quad import body, terrain
+from mjx_quad import body, morphology, terrain
 from mjx_quad.config import TIMESTEP
 
 CAMERA = "track"
@@ -156,6 +156,7 @@ def render(cfg, genome, path: str | os.PathLike, engine: str = "native", fps: fl
     replay_lib.check_engine(engine)
     every = max(1, int(round(1.0 / (fps * TIMESTEP))))
     traj = replay_lib.replay(cfg, genome, engine=engine, perturb=perturb)
+    cfg, genome = morphology.fixed(cfg, genome)   # co-evolved legs: draw the genome's own
     qpos = traj.qpos if seconds is None else traj.qpos[: int(round(seconds / TIMESTEP))]
     images = frames(qpos, every, width, height, body.physics_from_config(cfg), cfg.carpet_at,
                     traj.ground, cfg.leg_scale)

@@ -31,7 +31,7 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 
-from mjx_quad import body, policy, rollout, terrain, xla
+from mjx_quad import body, morphology, policy, rollout, terrain, xla
 from mjx_quad.config import TIMESTEP
 
 ENGINES = ("native", "mjx")
@@ -152,7 +152,8 @@ def replay(cfg, genome, engine: str = "native", perturb: rollout.Perturbation | 
     overrides the config's friction, pitch, strength, carpet friction and bump height.
     """
     check_engine(engine)
-    genome = _check_genome(cfg, genome)[None]
+    cfg, genome = morphology.fixed(cfg, _check_genome(cfg, genome))
+    genome = genome[None]
     phys = body.physics_from_config(cfg) if physics is None else physics
     pert = _batched(perturb, 1)
     if engine == "native":
@@ -177,7 +178,7 @@ def distances(cfg, genome, pert: rollout.Perturbation, engine: str = "native",
     the task's progress, as `rollout.Outcome.distance`: in a turn task, radians turned as
     commanded."""
     check_engine(engine)
-    genome = _check_genome(cfg, genome)
+    cfg, genome = morphology.fixed(cfg, _check_genome(cfg, genome))
     phys = body.physics_from_config(cfg) if physics is None else physics
     k = np.asarray(pert.friction_scale).reshape(-1).shape[0]
     pert = _batched(pert, k)

@@ -27,7 +27,7 @@ import warnings
 import jax
 import jax.numpy as jnp
 
-from mjx_quad import body, policy, solver_loop, terrain
+from mjx_quad import body, morphology, policy, solver_loop, terrain
 from mjx_quad.config import TIMESTEP, ConfigError, MissingPackageError
 from mjx_quad.mjx_import import mjx
 from mjx_quad.pytree import pytree_dataclass
@@ -231,16 +231,21 @@ def loop_inputs(m):
     return jax.tree.unflatten(tree, leaves)
 
 
-def trial_start(cfg, mx, phys, d0, pert_qpos, pert_qvel, friction_scale=None, terrain_seed=None):
+def trial_start(cfg, mx, phys, d0, pert_qpos, pert_qvel, friction_scale=None, terrain_seed=None,
+                legs=None):
     """One robot's model for the scan over steps (`phys` applied to `mx`, the floor's friction
     scaled by `friction_scale` unless None, the rough ground of `terrain_seed` laid if the config
-    asks for it) and its first Data: `d0` in the task's start pose with the perturbation added
-    to the joints."""
+    asks for it, the body of leg choice `legs` with co-evolved legs) and its first Data: `d0` in
+    the task's start pose with the perturbation added to the joints."""
+    if legs is not None:
+        mx = morphology.body_of(cfg, mx, legs)
     m = (body.apply_physics(mx, phys) if friction_scale is None
          else body.apply_physics(mx, phys, friction_scale))
     if cfg.terrain == "rough":
         m = terrain.on_rough_ground(m, terrain_seed, phys.rough_height)
     qpos0, qvel0 = body.start_pose(cfg.task, cfg.leg_scale)
+    if legs is not None:
+        qpos0 = morphology.start_qpos(cfg, legs)
     qpos0 = jnp.asarray(qpos0, jnp.float32).at[7:15].add(pert_qpos)
     qvel0 = jnp.asarray(qvel0, jnp.float32).at[6:14].add(pert_qvel)
     return loop_inputs(m), d0.replace(qpos=qpos0, qvel=qvel0)
@@ -263,7 +268,8 @@ def carpet_mu(phys, friction_scale=None):
 def _trial(cfg, mx, phys, d0, genome, pert_qpos, pert_qvel, friction_scale, terrain_seed, steer):
     """One robot, one trial (vmapped by `simulate`), from `d0` (`initial_data`)."""
     scale = friction_scale if cfg.perturb_friction > 0 else None
-    m, d = trial_start(cfg, mx, phys, d0, pert_qpos, pert_qvel, scale, terrain_seed)
+    legs = None if cfg.leg_choices is None else morphology.level(cfg, genome)
+    m, d = trial_start(cfg, mx, phys, d0, pert_qpos, pert_qvel, scale, terrain_seed, legs)
     mu = carpet_mu(phys, scale)
     x0 = d.qpos[0]
     ctrl = policy.decode(cfg, genome)
@@ -298,7 +304,8 @@ def _trial(cfg, mx, phys, d0, genome, pert_qpos, pert_qvel, friction_scale, terr
         fitness = jnp.maximum(distance, 0.0) ** 2
     else:
         mean_h = acc / (steps - half)
-        low, high = body.folded_height(cfg.leg_scale), body.stand_height(cfg.leg_scale)
+        low, high = ((body.folded_height(cfg.leg_scale), body.stand_height(cfg.leg_scale))
+                     if legs is None else morphology.stand_heights(cfg, legs))
         frac = (mean_h - low) / (high - low)
         fitness = jnp.clip(frac, 0.0, 1.5)
     fitness = jnp.where(unstable, 0.0, fitness)

@@ -94,7 +94,8 @@ class SweepResult:
         """Per point: final best fitness and re-trial distance, mean and 95% CI over seeds, and
         the mean generation at which runs reached 95% of their final best (over the runs whose
         best rose above 0; NaN when none did). A run that never scored a stable genome counts
-        as fitness 0 and distance 0 (`run_value`)."""
+        as fitness 0 and distance 0 (`run_value`). With co-evolved legs, also the mean leg scale
+        the runs' champions chose."""
         rows = []
         for p, values in enumerate(self.points):
             runs = self.runs_of(p)
@@ -108,6 +109,10 @@ class SweepResult:
                    "runs_without_stable_genome": sum(r.best_generation < 0 for r in runs)}
             if self.base.task == "stand":
                 row["stand_fraction"] = float(np.mean([r.best_fitness >= STAND_SUCCESS for r in runs]))
+            if runs and runs[0].config.leg_choices is not None:   # co-evolved legs: the champions'
+                from mjx_quad import morphology
+                row["legs_mean"] = float(np.mean([morphology.choice(r.config, r.best_genome)
+                                                  for r in runs]))
             rows.append(row)
         return rows
 

@@ -102,6 +102,11 @@ INVALID = {
                            st.just(math.inf), st.booleans(), st.text(max_size=3)),
     "leg_scale": st.one_of(st.floats(-1e6, 0.4999999), st.floats(2.0000001, 1e6), st.just(math.nan),
                            st.booleans(), st.text(max_size=3)),
+    # one choice, not increasing, out of range, not a tuple
+    "leg_choices": st.one_of(st.tuples(st.floats(0.5, 2.0)),
+                             st.tuples(st.floats(1.01, 2.0), st.floats(0.5, 1.0)),
+                             st.tuples(st.floats(-5, 0.49), st.floats(1.0, 2.0)),
+                             st.floats(0.5, 2.0), st.text(max_size=3)),
     "trial_seconds": st.one_of(_bad_pos, st.floats(1e-9, 0.0024)),   # under one 5 ms time step
     "pitch": st.one_of(st.floats(0.4500001, 100), st.floats(-100, -0.4500001), st.just(math.inf)),
     "init_period": st.one_of(st.tuples(st.floats(1.3, 3.9), st.floats(0.1, 1.2)).filter(lambda t: t[0] > t[1]),
@@ -154,11 +159,18 @@ _input_tuples = st.lists(st.sampled_from(sorted(INPUTS)), min_size=1, max_size=6
        task=st.sampled_from(["walk", "stand"]), trials=st.integers(1, 8), seed=st.integers(0, 2**31 - 1),
        rate=st.floats(0, 1), every=st.integers(0, 100), period=st.floats(0.1, 4.0),
        rough=st.one_of(st.none(), st.floats(0, 0.1)), neural=st.booleans(),
-       legs=st.one_of(st.none(), st.floats(0.5, 2.0)))
+       legs=st.one_of(st.none(), st.floats(0.5, 2.0),
+                      st.lists(st.floats(0.5, 2.0), min_size=2, max_size=5, unique=True)
+                      .map(lambda v: tuple(sorted(v)))))
 def test_random_valid_configs_are_accepted(population, elite, seconds, friction, pitch, strength,
                                            inputs, hidden, symmetry, task, trials, seed, rate,
                                            every, period, rough, neural, legs):
-    ground = {"leg_scale": legs,
+    co = isinstance(legs, tuple)   # co-evolved legs: flat floor, no limb_length input
+    if co:
+        rough = None
+        names = INPUT_PRESETS.get(inputs, inputs)
+        inputs = tuple(n for n in names if n != "limb_length") or ("bias",)
+    ground = {"leg_choices" if co else "leg_scale": legs,
               **({} if rough is None else {"terrain": "rough", "rough_height": rough})}
     if neural:   # the neural CPG: two networks, no square-wave input
         names = INPUT_PRESETS.get(inputs, inputs)
@@ -170,7 +182,7 @@ def test_random_valid_configs_are_accepted(population, elite, seconds, friction,
                mutation_rate=rate, checkpoint_every=every, init_period=(period, period),
                period_bounds=(0.1, 4.0), **ground)
     assert c.num_elites < c.population and c.steps >= 1
-    assert c.genome_size == c.num_weights + 3 and c.num_weights > 0
+    assert c.genome_size == c.num_weights + 3 + co and c.num_weights > 0
     if neural:
         assert c.num_weights == 2 * c.hidden_size * (c.num_inputs + 2 + c.hidden_size)
     assert Config.from_dict(json.loads(json.dumps(c.to_dict()))) == c
