@@ -397,6 +397,4 @@ def _validate(c: Config) -> None:
     if c.task == "turn" and "steer" not in c.input_names:
         _fail("inputs", c.inputs, "a set that includes 'steer' with task='turn' (without the "
               "command a network cannot tell a left turn from a right one)")
-    if c.leg_choices is not None and "limb_length" in c.input_names:
-        _fail("inputs", c.inputs, "a set without 'limb_length' with leg_choices (each robot's own "
-              "limbs as an input is not built yet)")
+

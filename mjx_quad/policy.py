@@ -52,6 +52,7 @@ class Controller:
     lr_offset: jax.Array  # () fraction of a period; neural rhythm: w_lr, the left/right coupling
     fr_offset: jax.Array  # () fraction of a period; neural rhythm: w_fr, the front/rear coupling
     w_rec: jax.Array | None = None   # (nets, hidden, hidden) neural rhythm only
+    limb: jax.Array | None = None    # () co-evolved legs only: the chosen legs' limb length (m)
 
 
 LR_PARTNER = np.array([1, 0, 3, 2])   # the leg across from FL, FR, RL, RR
@@ -90,8 +91,13 @@ def decode(cfg, genome: jax.Array) -> Controller:
     w_rec = (jnp.stack([genome[r].reshape(h, h) for _, _, r in sl]) if cfg.rhythm == "neural"
              else None)
     g = cfg.num_weights
+    limb = None
+    if cfg.leg_choices is not None:   # each genome's own legs (`morphology`)
+        from mjx_quad import morphology
+        limbs = np.array([body.limb_length(k) for k in cfg.leg_choices], np.float32)
+        limb = jnp.asarray(limbs)[morphology.level(cfg, jnp.asarray(genome))]
     return Controller(w_in=w_in, w_out=w_out, period=genome[g], lr_offset=genome[g + 1],
-                      fr_offset=genome[g + 2], w_rec=w_rec)
+                      fr_offset=genome[g + 2], w_rec=w_rec, limb=limb)
 
 
 def initial_state(cfg) -> jax.Array | None:
@@ -125,14 +131,16 @@ class Senses:
     friction: jax.Array    # ()
     strength: jax.Array    # ()
     steer: jax.Array       # () the turn command, +1 left, -1 right, 0 none
+    limb: jax.Array | None = None   # () the limb length, where it is each robot's own
 
 
 def sense(cfg, qpos: jax.Array, qvel: jax.Array, grav: jax.Array, osc: jax.Array,
-          friction: jax.Array, strength: jax.Array, steer=0.0) -> Senses:
+          friction: jax.Array, strength: jax.Array, steer=0.0, limb=None) -> Senses:
     up_world = -grav / jnp.linalg.norm(grav)
     up = _rotate_inverse(qpos[3:7], up_world)
     return Senses(joint_pos=qpos[7:15], joint_vel=qvel[6:14], up=up, height=qpos[2], osc=osc,
-                  friction=friction, strength=strength, steer=jnp.asarray(steer, jnp.float32))
+                  friction=friction, strength=strength, steer=jnp.asarray(steer, jnp.float32),
+                  limb=limb)
 
 
 def _rotate_inverse(quat: jax.Array, v: jax.Array) -> jax.Array:
@@ -152,7 +160,8 @@ def _features(cfg, s: Senses) -> tuple[dict, dict]:
         "height": s.height[None],
         "joint_pos": s.joint_pos,
         "joint_vel": s.joint_vel * vs,
-        "limb_length": jnp.full(1, body.limb_length(cfg.leg_scale)),
+        "limb_length": (jnp.full(1, body.limb_length(cfg.leg_scale)) if s.limb is None
+                        else s.limb[None]),
         "friction": s.friction[None],
         "strength": s.strength[None],
     }
@@ -223,6 +232,6 @@ def rhythm(cfg, c: Controller, t, state=None) -> jax.Array:
 def control(cfg, c: Controller, t, qpos, qvel, grav, friction, strength, steer=0.0, state=None):
     """One policy step: (8,) target joint velocities at time t under turn command `steer`, and
     the next CTRNN `state` (None without the neural rhythm)."""
-    s = sense(cfg, qpos, qvel, grav, rhythm(cfg, c, t, state), friction, strength, steer)
+    s = sense(cfg, qpos, qvel, grav, rhythm(cfg, c, t, state), friction, strength, steer, c.limb)
     u, _, state = act(cfg, c, network_inputs(cfg, s), state)
     return u, state

@@ -150,7 +150,7 @@ def _warp_graph_mode(on_gpu: bool):
 def make_mjx_model(cfg, mj_model=None):
     """The config's MJX model (solver settings and `cfg.impl` applied), from the default asset if
     not given."""
-    for name in ("head_mass", "leg_scale"):
+    for name in ("head_mass", "leg_scale", "leg_choices"):
         if mj_model is not None and getattr(cfg, name) is not None:
             raise ConfigError(f"Config.{name}={getattr(cfg, name)!r} reshapes the package's "
                               f"asset; a model of your own carries its body in its MJCF (leave "

@@ -9,7 +9,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from mjx_quad import Config, ConfigError, Result, body, cli, evolve, ga, morphology, replay, rollout
+from mjx_quad import (Config, ConfigError, Result, body, cli, evolve, ga, morphology, policy,
+                      replay, rollout)
 from mjx_quad import evolution
 
 from conftest import TINY
@@ -29,8 +30,27 @@ def test_leg_choices_refused_beside():
     for kw in ({"leg_scale": 1.2}, {"impl": "warp"}, {"terrain": "rough"}):
         with pytest.raises(ConfigError, match="leg_choices"):
             Config(leg_choices=CHOICES, **kw)
-    with pytest.raises(ConfigError, match="limb_length"):
-        Config(leg_choices=CHOICES, inputs=("bias", "oscillator", "limb_length"))
+    with pytest.raises(ConfigError, match="leg_choices"):   # the choices reshape the asset
+        rollout.make_mjx_model(CO, body.load_mj_model())
+
+
+def test_limb_length_input_is_each_robots_own():
+    cfg = dataclasses.replace(CO, inputs=("bias", "oscillator", "limb_length"))
+    genomes = jnp.zeros((3, cfg.genome_size)).at[:, -1].set(jnp.array([0.0, 1.2, 2.0]))
+    limbs = jax.vmap(lambda g: policy.decode(cfg, g).limb)(genomes)
+    np.testing.assert_array_equal(
+        limbs, np.float32([body.limb_length(k) for k in (0.75, 1.0, 1.5)]))
+    q, v = (jnp.asarray(a, jnp.float32) for a in body.start_pose("walk"))
+    c = policy.decode(cfg, genomes[2])
+    s = policy.sense(cfg, q, v, body.gravity(0.0), jnp.ones(4), jnp.float32(0.9), jnp.float32(3.0),
+                     limb=c.limb)
+    x = policy.network_inputs(cfg, s)                         # (4 legs, bias, osc, limb)
+    np.testing.assert_array_equal(x[:, 2], np.float32(body.limb_length(1.5)))
+    fixed_cfg, g = morphology.fixed(cfg, np.asarray(genomes[2]))   # replays: the config's own
+    assert policy.decode(fixed_cfg, jnp.asarray(g)).limb is None
+    s = policy.sense(fixed_cfg, q, v, body.gravity(0.0), jnp.ones(4), jnp.float32(0.9),
+                     jnp.float32(3.0))
+    np.testing.assert_array_equal(policy.network_inputs(fixed_cfg, s), x)
 
 
 def test_genome_and_config_round_trip():

@@ -165,11 +165,9 @@ _input_tuples = st.lists(st.sampled_from(sorted(INPUTS)), min_size=1, max_size=6
 def test_random_valid_configs_are_accepted(population, elite, seconds, friction, pitch, strength,
                                            inputs, hidden, symmetry, task, trials, seed, rate,
                                            every, period, rough, neural, legs):
-    co = isinstance(legs, tuple)   # co-evolved legs: flat floor, no limb_length input
+    co = isinstance(legs, tuple)   # co-evolved legs: on the flat floor
     if co:
         rough = None
-        names = INPUT_PRESETS.get(inputs, inputs)
-        inputs = tuple(n for n in names if n != "limb_length") or ("bias",)
     ground = {"leg_choices" if co else "leg_scale": legs,
               **({} if rough is None else {"terrain": "rough", "rough_height": rough})}
     if neural:   # the neural CPG: two networks, no square-wave input
