@@ -214,7 +214,9 @@ def analyze(result, out_dir: str | os.PathLike, engine: str = "native",
                            else None, out / "rough_experiment.png", unit=unit)
     say("rough ground: " + ", ".join(f"{h:g} m: {d:+.2f} {unit}"
                                      for h, d in zip(ROUGH_HEIGHTS, rough.mean(1))))
-    plots.gene_drift(result.history["best_genome"], out / "gene_drift.png", cfg.rhythm)
+    # the controller's genes of each generation's best (the legs' gene, if any, dropped)
+    drift = np.asarray(result.history["best_genome"])[:, :cfg.controller_size]
+    plots.gene_drift(drift, out / "gene_drift.png", cfg.rhythm)
     plots.fitness(result.history, out / "fitness.png")
     engines = engine_comparison(cfg, genome, n=n, engines=tuple(compare)) if compare else {}
     if engines:
@@ -239,7 +241,9 @@ def analyze(result, out_dir: str | os.PathLike, engine: str = "native",
         "rough_experiment": {"heights": list(ROUGH_HEIGHTS), "mean": rough.mean(1).tolist(),
                              "distances": rough.tolist(), "flat_mean": float(flat.mean())},
         "oscillator_genes": dict(zip(genes, genome[-3:].tolist())),
-        "founder": founder_stats(result.history["best_genome"], cfg.rhythm),
+        "founder": founder_stats(drift, cfg.rhythm),
+        **({} if result.config.leg_choices is None else
+           {"legs": {"choices": list(result.config.leg_choices), "chosen": cfg.leg_scale}}),
     }
     write_atomic(out / "summary.json", json.dumps(summary, indent=2, default=_json))
     return summary

@@ -397,4 +397,3 @@ def _validate(c: Config) -> None:
     if c.task == "turn" and "steer" not in c.input_names:
         _fail("inputs", c.inputs, "a set that includes 'steer' with task='turn' (without the "
               "command a network cannot tell a left turn from a right one)")
-

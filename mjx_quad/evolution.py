@@ -444,7 +444,9 @@ def evaluate(cfg: Config, genomes, key=None, *, mj_model=None) -> np.ndarray:
     genomes = np.asarray(genomes, np.float32)
     if genomes.ndim != 2 or genomes.shape[1] != cfg.genome_size:
         raise ValueError(f"genomes must have shape (batch, {cfg.genome_size}) for this config "
-                         f"({cfg.num_weights} weights + 3 rhythm genes); got {genomes.shape}")
+                         f"({cfg.num_weights} weights + 3 rhythm genes"
+                         f"{'' if cfg.leg_choices is None else ' + the legs gene'}); got "
+                         f"{genomes.shape}")
     key = jax.random.PRNGKey(0) if key is None else _check_key(key)
     if mj_model is None:
         fn = _cached_score(cfg)

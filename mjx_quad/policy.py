@@ -3,6 +3,7 @@
 
 Genome layout (float32, length `cfg.genome_size`):
   [net_0 W_in (n_in x hidden), net_0 W_out (hidden x n_out), net_1 ..., period, lr_offset, fr_offset]
+then, with co-evolved legs (`cfg.leg_choices`), one more gene: the legs' choice (`morphology`).
 The bias is an input node (no per-node biases), so the paper's weight counts come out exactly.
 Nodes are tanh, a symmetric sigmoid, so outputs can be negative; an output of +-1 asks for
 +-max_joint_speed. Phase offsets are fractions of the period.
