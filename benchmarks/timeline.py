@@ -9,11 +9,9 @@ step's start (seconds since the process started) and its length.
 The arguments are `mjx-quad`'s. The steps are timed by wrapping the functions `evolve` calls,
 so the run is the same run (the same programs and history). JAX's own compile events (tracing,
 lowering to MLIR, XLA's compile, the persistent cache) are listed too, each with the thread it ran
-in, so that a chunk's time splits into compile and run. Two switches, before `mjx-quad`'s
-arguments, undo session 27's levers for an A/B: `--serial-backend` starts the backend on the
-first array, after the imports, instead of in `cli.start_backend`'s thread during them;
-`--foreground-cache` leaves JAX's persistent-cache writes inside the compiling call
-(`xla.cache_writes_in_background` off).
+in, so that a chunk's time splits into compile and run. `--serial-backend`, before `mjx-quad`'s
+arguments, undoes session 27's lever for an A/B: the backend starts on the first array, after
+the imports, instead of in `cli.start_backend`'s thread during them.
 """
 
 import functools
@@ -103,19 +101,15 @@ def listen_to_compiles(small: dict) -> None:
 
 
 def main(argv: list[str]) -> int:
-    serial = "--serial-backend" in argv[:2]
-    foreground = "--foreground-cache" in argv[:2]
-    argv = argv[serial + foreground:]
+    serial = argv[:1] == ["--serial-backend"]
+    argv = argv[serial:]
     EVENTS.append(("interpreter start-up and the package's light import", 0.0, now()))
     timed_import("jax")
     small: dict[str, float] = {}
     listen_to_compiles(small)
     wrap(cli, "_warm_backend", "  the backend's start, first array and compile", thread=True)
-    from mjx_quad import xla
-    if foreground:
-        xla.cache_writes_in_background = lambda: False
     if serial:
-        cli.start_backend = xla.cache_writes_in_background
+        cli.start_backend = lambda: None
     else:
         cli.start_backend()   # where `mjx-quad evolve` starts it: after importing JAX
     timed_import("mujoco")

@@ -185,8 +185,7 @@ _BACKEND: list[threading.Thread] = []   # the thread `start_backend` started, on
 
 
 def start_backend() -> None:
-    """Start JAX's default backend in a thread, once the options are known to be good, and
-    write the persistent compile cache in the background (`xla.cache_writes_in_background`).
+    """Start JAX's default backend in a thread, once the options are known to be good.
 
     On a GPU machine the backend's start (CUDA's libraries, context and streams, the first
     array, the first compile: 2.4-4.7 s, benchmarks/RESULTS.md, sessions 26-27) otherwise waits
@@ -202,8 +201,6 @@ def start_backend() -> None:
     # rather than tearing JAX down under it
     _BACKEND.append(threading.Thread(target=_warm_backend, name="mjx-quad-backend"))
     _BACKEND[0].start()
-    from mjx_quad import xla
-    xla.cache_writes_in_background()
 
 
 def _warm_backend() -> None:

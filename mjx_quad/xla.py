@@ -9,18 +9,13 @@ So `jit` turns them off there. The option is passed per program rather than in X
 because a jaxlib that lacks a flag aborts the process on an unknown XLA_FLAGS entry but only
 refuses an unknown compile option, which `options` checks once. `MJX_QUAD_YNNPACK=1` keeps
 XLA's default. GPUs get no options.
-
-`cache_writes_in_background` moves JAX's persistent-cache writes off the path from a compile to
-the device.
 """
 
 from __future__ import annotations
 
-import concurrent.futures
 import contextlib
 import functools
 import os
-import time
 
 import jax
 import jax.numpy as jnp
@@ -71,44 +66,3 @@ def jit(fn=None, **kwargs):
     for extra in _EXTRA:
         opts.update(extra)
     return jax.jit(fn, compiler_options=opts, **kwargs)
-
-
-_CACHE_WRITER: list[concurrent.futures.ThreadPoolExecutor] = []
-WRITE_DELAY_S = 0.05   # lets the compiling thread hand its program to the device first
-
-
-def cache_writes_in_background() -> bool:
-    """Write programs to JAX's persistent compilation cache in a worker thread.
-
-    JAX writes a newly compiled program to the cache (serialising the executable) inside the
-    call that compiled it, before that call hands the program to the device, so the device waits
-    for the disk: 0.2-0.3 s for the paper run's chunk program on an H200, 0.7 s on a 2-core CPU
-    (benchmarks/RESULTS.md, session 27). Here the call returns at once and one worker writes each
-    program meanwhile; the process waits for pending writes when it exits, so none is lost. The
-    programs are the same, cached or not. Goes through JAX's private `compiler._cache_write`:
-    where a JAX lacks it, writes stay where they were and this returns False."""
-    from jax._src import compiler
-
-    inner = getattr(compiler, "_cache_write", None)
-    if inner is None:
-        return False
-    if _CACHE_WRITER:
-        return True
-    pool = concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix="mjx_quad-cache-write")
-    _CACHE_WRITER.append(pool)
-
-    def later(args, kwargs):
-        time.sleep(WRITE_DELAY_S)
-        inner(*args, **kwargs)   # JAX's own: a failed write is a warning, never an error
-
-    @functools.wraps(inner)
-    def write(*args, **kwargs):
-        seconds = args[1] if len(args) > 1 else kwargs.get("compile_time_secs")
-        if isinstance(seconds, (int, float)) and (
-                seconds < jax.config.jax_persistent_cache_min_compile_time_secs):
-            return inner(*args, **kwargs)   # a quick compile: JAX writes nothing
-        pool.submit(later, args, kwargs)
-
-    compiler._cache_write = write
-    return True
-

@@ -107,11 +107,11 @@ def test_set_values_parse_as_config_fields_expect():
 
 def test_start_backend_once():
     """`start_backend` (called by `evolve` and `sweep` once their options are good) starts one
-    thread however often it is called, and routes JAX's cache writes through the worker."""
-    from jax._src import compiler
+    thread however often it is called, and the backend is up once it ends."""
+    import jax
     cli.start_backend()
     cli.start_backend()
     assert len(cli._BACKEND) == 1 and not cli._BACKEND[0].daemon
     cli._BACKEND[0].join(120)
     assert not cli._BACKEND[0].is_alive()
-    assert getattr(compiler._cache_write, "__wrapped__", None) is not None
+    assert jax.devices()[0].platform == jax.default_backend()
