@@ -6,11 +6,11 @@ The gene starts uniform over [0, K - 1], mutates with the others' probability by
 N(0, mutation_scale) x (K - 1) / 4, and is clipped to the range (`ga`).
 
 Each choice is a body MuJoCo compiles (`body.load_for` with that leg_scale: masses, inertias,
-the constraints' weights, all as the compiler derives them), so a robot steps exactly the
-physics of a run with that fixed leg_scale. MJX steps the whole batch at once: the model arrays
-that the legs' length changes (about 20 of the model's 124, each a few floats) are stacked over
-the choices and each robot takes its own (`body_of`); the start pose and the stand task's
-heights follow. Everywhere after evolution (replays on either engine, analysis, videos) a
+the constraints' weights, all as the compiler derives them), so a robot steps the physics of a
+run with that fixed leg_scale (to rounding: about 1e-8 m apart after 0.3 s; tests/test_coevolve.py).
+MJX steps the whole batch at once: the model arrays that the legs' length changes (about 20 of
+the model's 124, each a few floats) are stacked over the choices and each robot takes its own
+(`body_of`); the start pose, the stand task's heights and the `limb_length` input follow. Everywhere after evolution (replays on either engine, analysis, videos) a
 genome is `fixed`: its config's leg_scale set to its choice and the gene dropped.
 """
 
