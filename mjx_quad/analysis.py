@@ -217,6 +217,10 @@ def analyze(result, out_dir: str | os.PathLike, engine: str = "native",
     # the controller's genes of each generation's best (the legs' gene, if any, dropped)
     drift = np.asarray(result.history["best_genome"])[:, :cfg.controller_size]
     plots.gene_drift(drift, out / "gene_drift.png", cfg.rhythm)
+    legs = None
+    if result.config.leg_choices is not None:   # co-evolved legs, generation by generation
+        legs = legs_by_generation(result)
+        plots.legs({"best genome": legs}, result.config.leg_choices, out / "legs.png")
     plots.fitness(result.history, out / "fitness.png")
     engines = engine_comparison(cfg, genome, n=n, engines=tuple(compare)) if compare else {}
     if engines:
@@ -242,11 +246,19 @@ def analyze(result, out_dir: str | os.PathLike, engine: str = "native",
                              "distances": rough.tolist(), "flat_mean": float(flat.mean())},
         "oscillator_genes": dict(zip(genes, genome[-3:].tolist())),
         "founder": founder_stats(drift, cfg.rhythm),
-        **({} if result.config.leg_choices is None else
-           {"legs": {"choices": list(result.config.leg_choices), "chosen": cfg.leg_scale}}),
+        **({} if legs is None else
+           {"legs": {"choices": list(result.config.leg_choices), "chosen": cfg.leg_scale,
+                     "by_generation": legs}}),
     }
     write_atomic(out / "summary.json", json.dumps(summary, indent=2, default=_json))
     return summary
+
+
+def legs_by_generation(result) -> list[float]:
+    """Co-evolved legs: the leg scale the best genome of each generation chose."""
+    c = result.config
+    levels = morphology.level(c, np.asarray(result.history["best_genome"], np.float32))
+    return [float(c.leg_choices[i]) for i in levels]
 
 
 def founder_stats(history: np.ndarray, rhythm: str = "square") -> dict:

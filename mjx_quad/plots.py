@@ -201,6 +201,26 @@ def gene_drift(best_genome_history, path=None, rhythm: str = "square"):
     return _save(fig, path)
 
 
+def legs(series: dict, choices, path=None):
+    """Co-evolved legs: the leg scale the best genome of each generation chose, for each run
+    (label -> scales by generation), drawn a little apart where they coincide."""
+    from matplotlib.ticker import MaxNLocator
+    fig, ax = plt.subplots(figsize=(6, 2.8))
+    step = 0.02 * (max(choices) - min(choices))
+    for k, (label, scales) in enumerate(series.items()):
+        shift = (k - (len(series) - 1) / 2) * step
+        ax.step(np.arange(len(scales)), np.asarray(scales) + shift, where="mid", label=label)
+    if len(series) > 1:
+        ax.legend(fontsize=8)
+    ax.xaxis.set_major_locator(MaxNLocator(integer=True))
+    ax.set_yticks(list(choices))
+    ax.set_ylim(min(choices) - 0.1, max(choices) + 0.1)
+    ax.set_xlabel("generation")
+    ax.set_ylabel("legs (x the asset's)")
+    ax.set_title("the legs of the best genome of each generation")
+    return _save(fig, path)
+
+
 def fitness(history, path=None):
     """Best, mean and best-so-far fitness over generations."""
     fig, ax = plt.subplots(figsize=(6, 3.8))

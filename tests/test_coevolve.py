@@ -9,8 +9,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from mjx_quad import (Config, ConfigError, Result, body, cli, evolve, ga, morphology, policy,
-                      replay, rollout)
+from mjx_quad import (Config, ConfigError, Result, analysis, body, cli, evolve, ga, morphology,
+                      plots, policy, replay, rollout)
 from mjx_quad import evolution
 
 from conftest import TINY
@@ -124,6 +124,11 @@ def test_evolve_with_co_evolved_legs(tmp_path, capsys):
     r = evolve(CO, progress=None)
     assert r.best_genome.shape == (CO.genome_size,)
     assert 0 <= r.best_genome[-1] <= 2
+    legs = analysis.legs_by_generation(r)                    # the analysis' legs picture
+    assert len(legs) == CO.generations and set(legs) <= set(CHOICES)
+    assert legs[int(np.argmax(r.history["best"]))] == morphology.choice(CO, r.best_genome)
+    plots.legs({"run": legs, "again": legs}, CHOICES, tmp_path / "legs.png")
+    assert (tmp_path / "legs.png").stat().st_size > 1000
     r.save(tmp_path / "co")
     back = Result.load(tmp_path / "co")
     np.testing.assert_array_equal(back.best_genome, r.best_genome)
