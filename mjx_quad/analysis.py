@@ -256,9 +256,7 @@ def analyze(result, out_dir: str | os.PathLike, engine: str = "native",
 
 def legs_by_generation(result) -> list[float]:
     """Co-evolved legs: the leg scale the best genome of each generation chose."""
-    c = result.config
-    levels = morphology.level(c, np.asarray(result.history["best_genome"], np.float32))
-    return [float(c.leg_choices[i]) for i in levels]
+    return [morphology.choice(result.config, g) for g in result.history["best_genome"]]
 
 
 def founder_stats(history: np.ndarray, rhythm: str = "square") -> dict:

@@ -7,17 +7,20 @@ N(0, mutation_scale) x (K - 1) / 4, and is clipped to the range (`ga`).
 
 Each choice is a body MuJoCo compiles (`body.load_for` with that leg_scale: masses, inertias,
 the constraints' weights, all as the compiler derives them), so a robot steps the physics of a
-run with that fixed leg_scale (to rounding: about 1e-8 m apart after 0.3 s; tests/test_coevolve.py).
-MJX steps the whole batch at once: the model arrays that the legs' length changes (about 20 of
-the model's 124, each a few floats) are stacked over the choices and each robot takes its own
-(`body_of`); the start pose, the stand task's heights and the `limb_length` input follow. Everywhere after evolution (replays on either engine, analysis, videos) a
-genome is `fixed`: its config's leg_scale set to its choice and the gene dropped.
+run with that fixed leg_scale (to rounding: about 1e-8 m apart after 0.3 s;
+tests/test_coevolve.py). MJX steps the whole batch at once: the model arrays that the legs'
+length changes (about 20 of the model's 124, each a few floats) are stacked over the choices
+and each robot takes its own (`body_of`); the start pose, the stand task's heights and the
+`limb_length` input follow, from the same table. Everywhere after evolution (replays on either
+engine, analysis, videos) a genome is `fixed`: its config's leg_scale set to its choice and the
+gene dropped.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import functools
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -52,11 +55,20 @@ def choice_configs(cfg) -> list:
             for k in cfg.leg_choices]
 
 
+class _Table(NamedTuple):
+    """What differs between the choices, stacked over them (K, ...)."""
+
+    at: tuple[int, ...]             # positions of the MJX model leaves the legs change
+    stacked: tuple[np.ndarray, ...]  # those leaves, one (K, ...) array each
+    qpos: np.ndarray                # (K, 15) the task's start qpos
+    low: np.ndarray                 # (K,) the stand task's folded torso height
+    high: np.ndarray                # (K,) and its standing one
+    limb: np.ndarray                # (K,) the `limb_length` input
+
+
 @functools.lru_cache(maxsize=8)
-def _table(cfg):
-    """(leaf positions, stacked (K, ...) arrays) of the MJX model leaves that differ between
-    the choices' bodies, and each choice's start qpos (K, 15) and stand-task heights. Built
-    eagerly even when first asked for inside a trace."""
+def _table(cfg) -> _Table:
+    """The choices' `_Table`, built eagerly even when first asked for inside a trace."""
     with jax.ensure_compile_time_eval():
         return _build_table(cfg)
 
@@ -79,28 +91,35 @@ def _build_table(cfg):
     at = [i for i, x in enumerate(leaves[0]) if isinstance(x, jax.Array)
           and any(not np.array_equal(np.asarray(x), np.asarray(ls[i])) for ls in leaves[1:])]
     stacked = [np.stack([np.asarray(ls[i]) for ls in leaves]) for i in at]
-    qpos = np.stack([body.start_pose(cfg.task, c.leg_scale)[0] for c in cfgs]).astype(np.float32)
-    low = np.array([body.folded_height(c.leg_scale) for c in cfgs], np.float32)
-    high = np.array([body.stand_height(c.leg_scale) for c in cfgs], np.float32)
-    return tuple(at), tuple(stacked), qpos, low, high
+    per = lambda f: np.array([f(c.leg_scale) for c in cfgs], np.float32)
+    return _Table(at=tuple(at), stacked=tuple(stacked),
+                  qpos=np.stack([body.start_pose(cfg.task, c.leg_scale)[0] for c in cfgs]
+                                ).astype(np.float32),
+                  low=per(body.folded_height), high=per(body.stand_height),
+                  limb=per(body.limb_length))
 
 
 def body_of(cfg, mx, lvl):
     """One robot's MJX model: `mx` (any choice's, configured as `rollout.make_mjx_model` makes
     them) with the leaves that the legs change taken from choice `lvl` (a traced int)."""
-    at, stacked, _, _, _ = _table(cfg)
+    t = _table(cfg)
     leaves, tree = jax.tree.flatten(mx)
-    for i, table in zip(at, stacked):
+    for i, table in zip(t.at, t.stacked):
         leaves[i] = jnp.asarray(table)[lvl].astype(leaves[i].dtype)
     return jax.tree.unflatten(tree, leaves)
 
 
 def start_qpos(cfg, lvl):
     """(15,) the task's start qpos for choice `lvl` (traced)."""
-    return jnp.asarray(_table(cfg)[2])[lvl]
+    return jnp.asarray(_table(cfg).qpos)[lvl]
 
 
 def stand_heights(cfg, lvl):
     """The stand task's (folded, standing) torso heights for choice `lvl` (traced)."""
-    _, _, _, low, high = _table(cfg)
-    return jnp.asarray(low)[lvl], jnp.asarray(high)[lvl]
+    t = _table(cfg)
+    return jnp.asarray(t.low)[lvl], jnp.asarray(t.high)[lvl]
+
+
+def limb_length(cfg, lvl):
+    """The `limb_length` input for choice `lvl` (traced)."""
+    return jnp.asarray(_table(cfg).limb)[lvl]

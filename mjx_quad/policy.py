@@ -34,7 +34,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from mjx_quad import body
+from mjx_quad import body, morphology
 from mjx_quad.config import TIMESTEP
 from mjx_quad.inputs import INPUTS
 from mjx_quad.pytree import pytree_dataclass
@@ -92,11 +92,8 @@ def decode(cfg, genome: jax.Array) -> Controller:
     w_rec = (jnp.stack([genome[r].reshape(h, h) for _, _, r in sl]) if cfg.rhythm == "neural"
              else None)
     g = cfg.num_weights
-    limb = None
-    if cfg.leg_choices is not None:   # each genome's own legs (`morphology`)
-        from mjx_quad import morphology
-        limbs = np.array([body.limb_length(k) for k in cfg.leg_choices], np.float32)
-        limb = jnp.asarray(limbs)[morphology.level(cfg, jnp.asarray(genome))]
+    limb = (None if cfg.leg_choices is None   # else each genome's own legs (`morphology`)
+            else morphology.limb_length(cfg, morphology.level(cfg, jnp.asarray(genome))))
     return Controller(w_in=w_in, w_out=w_out, period=genome[g], lr_offset=genome[g + 1],
                       fr_offset=genome[g + 2], w_rec=w_rec, limb=limb)
 
