@@ -156,14 +156,14 @@ def busy_ns(events) -> float:
     return total
 
 
-def variant(cfg, name, batch, steps, top):
+def variant(cfg, name, batch, steps, top, listed=(), hlo_dir=None):
     base, _, mode = name.partition("+")
     with xla.extra_options(**(CONCURRENT if mode == "cc" else {})), \
             static_sums.static_takes(base == "takes"):
-        return _variant(cfg, base, name, batch, steps, top)
+        return _variant(cfg, base, name, batch, steps, top, listed, hlo_dir)
 
 
-def _variant(cfg, name, label, batch, steps, top):
+def _variant(cfg, name, label, batch, steps, top, listed, hlo_dir):
     c = dataclasses.replace(cfg, trial_seconds=steps * TIMESTEP, **SETTINGS[name])
     mx = rollout.make_mjx_model(c)
     if name == "cg":
@@ -172,7 +172,11 @@ def _variant(cfg, name, label, batch, steps, top):
     t0 = time.perf_counter()
     compiled = fn.lower(g).compile()
     compile_s = time.perf_counter() - t0
-    names = sources(compiled.as_text())
+    text = compiled.as_text()
+    names = sources(text)
+    if hlo_dir:
+        Path(hlo_dir).mkdir(parents=True, exist_ok=True)
+        (Path(hlo_dir) / f"{label}.hlo.txt").write_text(text)
     dist = jax.block_until_ready(compiled(g))
     t0 = time.perf_counter()
     jax.block_until_ready(compiled(g))
@@ -206,6 +210,12 @@ def _variant(cfg, name, label, batch, steps, top):
              for op, (n, d) in ranked]
     stages = [f"| {k} | {n / steps:.1f} | {d / steps / 1e3:.1f} |"
               for k, (n, d) in sorted(by_stage.items(), key=lambda kv: -kv[1][1])]
+    for want in listed:   # every op of a stage, with its whole JAX op name
+        ops = [(op, nd) for op, nd in by_op.items() if stage(names.get(op, "")) == want]
+        print(f"\n{label}: every op of stage {want}, per step\n\n| op | JAX op | launches/step "
+              f"| us/step |\n|---|---|---|---|")
+        for op, (n, d) in sorted(ops, key=lambda kv: -kv[1][1]):
+            print(f"| {op} | `{names.get(op, '')}` | {n / steps:.1f} | {d / steps / 1e3:.1f} |")
     return row, (table, stages), on_gpu
 
 
@@ -217,6 +227,9 @@ def main():
                     choices=[*VARIANTS, *(f"{v}+cc" for v in VARIANTS)])
     ap.add_argument("--top", type=int, default=12)
     ap.add_argument("--set", action="append", default=[], help="Config field=value")
+    ap.add_argument("--list", nargs="*", default=[], metavar="STAGE",
+                    help="also list every op of these stages (e.g. other) with its JAX op name")
+    ap.add_argument("--hlo", metavar="DIR", help="write each variant's optimised HLO here")
     a = ap.parse_args()
     cfg = Config(**parse_assignments(a.set))
     if cfg.impl != "jax" and {v.partition("+")[0] for v in a.variants} - {"default"}:
@@ -227,7 +240,7 @@ def main():
     scope_stages()
     rows, tops = [], []
     for name in a.variants:
-        row, table, on_gpu = variant(cfg, name, a.batch, a.steps, a.top)
+        row, table, on_gpu = variant(cfg, name, a.batch, a.steps, a.top, a.list, a.hlo)
         rows.append(row)
         tops.append((name, table, on_gpu))
         print(row, flush=True)
