@@ -28,6 +28,7 @@ kernel as plain JAX operations: for tests, slow).
 from __future__ import annotations
 
 import functools
+import os
 
 import jax
 import jax.numpy as jnp
@@ -38,6 +39,18 @@ from mjx_quad.mjx_import import mjx
 _MIN_BLOCK = 16   # Triton's dot wants each dimension at least 16
 _MINVAL = mujoco.mjMINVAL
 _MAX_ROWS = 256   # padded constraint rows `solve_constraints` takes (`fits`)
+WARPS_ENV = "MJX_QUAD_NEWTON_WARPS"   # a benchmark knob: warps of each kernel's program
+_WARPS = 4
+
+
+def warps() -> int:
+    """Warps a kernel's Triton program runs on (`WARPS_ENV`, read at trace time; default 4)."""
+    raw = os.environ.get(WARPS_ENV, "").strip()
+    if not raw:
+        return _WARPS
+    if raw not in ("1", "2", "4", "8", "16"):
+        raise ValueError(f"{WARPS_ENV}={raw!r}: use 1, 2, 4, 8 or 16")
+    return int(raw)
 
 
 def _pow2(n: int) -> int:
@@ -109,13 +122,13 @@ def _solve_kernel(n, m_ref, j_ref, w_ref, g_ref, x_ref):
     x_ref[...] = _cho_solve(_hessian(m_ref[...], j_ref[...], w_ref[...]), g_ref[...], n)
 
 
-def _call(kernel, out_shape, *args, warps: int = 4):
+def _call(kernel, out_shape, *args):
     """`kernel` as one Triton program a robot on a GPU (Pallas' interpret mode elsewhere)."""
     from jax.experimental import pallas as pl
     from jax.experimental.pallas import triton as pltriton
     gpu = jax.default_backend() == "gpu"
     return pl.pallas_call(kernel, out_shape=out_shape, interpret=not gpu,
-                          compiler_params=pltriton.CompilerParams(num_warps=warps))(*args)
+                          compiler_params=pltriton.CompilerParams(num_warps=warps()))(*args)
 
 
 def _vec(v, size: int):
