@@ -89,39 +89,37 @@ def _column(a, k):
     return jnp.sum(jnp.where(col == k, a, 0.0), axis=1)
 
 
-def _row(a, k):
-    """a[k, :] of a register matrix."""
-    row = jax.lax.broadcasted_iota(jnp.int32, a.shape, 0)
-    return jnp.sum(jnp.where(row == k, a, 0.0), axis=0)
-
-
-def _spd_solve(a, g, n: int):
+def _cho_solve(a, g, n: int):
     """x with a x = g for an SPD register matrix `a` whose first `n` rows are the dofs:
-    Gauss-Jordan elimination without pivoting (an SPD matrix needs none; the pivots are its
-    Cholesky factor's squared diagonal). Each of the n steps reads the pivot's row and column
-    and, from a diagonal kept alongside, the pivot itself, all independent of each other, so a
-    step costs one reduction's latency; there is no back substitution. In a Triton program each
-    reduction is a synchronisation, so this chain (n deep) is what a solve costs: a Cholesky
-    factorisation then two substitutions is about 4n deep. Loops over the dofs, not unrolled, so
-    that Triton compiles the body once."""
+    a right-looking Cholesky a = L L' over its lower triangle with L z = g solved alongside,
+    then L' x = z. Loops over the dofs, not unrolled, so that Triton compiles each body once."""
     rows = a.shape[0]
-    r2 = jax.lax.broadcasted_iota(jnp.int32, (rows, rows), 0)
-    c2 = jax.lax.broadcasted_iota(jnp.int32, (rows, rows), 1)
+    col = jax.lax.broadcasted_iota(jnp.int32, (rows, rows), 1)
     idx = _iota(rows)
 
-    def eliminate(k, carry):
-        a, diag, x = carry
-        ck, rk, pivot, xk = _column(a, k), _row(a, k), _pick(diag, k), _pick(x, k)
-        m = jnp.where(idx == k, 0.0, ck / pivot)      # the pivot's row stays
-        return a - m[:, None] * rk[None, :], diag - m * rk, x - m * xk
+    def factor(k, carry):
+        a, low, diag, y, z = carry
+        ck = _column(a, k)
+        dk = jnp.sqrt(_pick(ck, k))
+        lk = jnp.where(idx >= k, ck / dk, 0.0)
+        zk = _pick(y, k) / dk
+        return (a - lk[:, None] * lk[None, :], jnp.where(col == k, lk[:, None], low),
+                jnp.where(idx == k, dk, diag), y - lk * zk, jnp.where(idx == k, zk, z))
 
-    diag = jnp.sum(jnp.where(r2 == c2, a, 0.0), axis=1)
-    _, diag, x = jax.lax.fori_loop(0, n, eliminate, (a, diag, g))
-    return jnp.where(idx < n, x / diag, 0.0)
+    zero = jnp.zeros((rows,), jnp.float32)
+    _, low, diag, _, z = jax.lax.fori_loop(0, n, factor,
+                                           (a, jnp.zeros_like(a), zero + 1.0, g, zero))
+
+    def backward(j, x):
+        k = n - 1 - j
+        xk = (_pick(z, k) - jnp.sum(_column(low, k) * x)) / _pick(diag, k)
+        return jnp.where(idx == k, xk, x)
+
+    return jax.lax.fori_loop(0, n, backward, zero)
 
 
 def _solve_kernel(n, m_ref, j_ref, w_ref, g_ref, x_ref):
-    x_ref[...] = _spd_solve(_hessian(m_ref[...], j_ref[...], w_ref[...]), g_ref[...], n)
+    x_ref[...] = _cho_solve(_hessian(m_ref[...], j_ref[...], w_ref[...]), g_ref[...], n)
 
 
 def _call(kernel, out_shape, *args):
@@ -158,7 +156,7 @@ def _padded_system(mass, jac):
 
 
 def _mass_kernel(n, m_ref, g_ref, x_ref):
-    x_ref[...] = _spd_solve(m_ref[...], g_ref[...], n)
+    x_ref[...] = _cho_solve(m_ref[...], g_ref[...], n)
 
 
 def solve_mass(mass, x):
@@ -218,7 +216,7 @@ def _solver_kernel(n, always_rows, iterations, warm, m_ref, j_ref, d_ref, aref_r
     def gradient(ma, qfrc, active):
         grad = ma - qfrc_smooth - qfrc
         h = _hessian(mass, jac, jnp.where(active, efc_d, 0.0))
-        return grad, _spd_solve(h, grad, n)
+        return grad, _cho_solve(h, grad, n)
 
     qacc = qacc_smooth
     if warm:
