@@ -8,6 +8,10 @@ can hoist nothing but the padding of the unchanging inputs), with parts of it cu
   no_search   each iteration's line search replaced by a step of 1 (none of its reductions)
   no_solve    each linear solve (the Cholesky factorisation and both substitutions) replaced by
               the identity
+  warps=W     the Triton program on W warps (`newton.WARPS_ENV`; default 4)
+  block=B     the line search brackets B kinks at a time (`newton.BLOCK_ENV`; default all)
+
+Settings combine with commas, e.g. `warps=1,block=16,iters=2`.
 
 Prints one table: microseconds a call for each variant. The differences say what each part
 costs; the cut variants are not the physics (a diagnostic, nothing else).
@@ -16,6 +20,7 @@ costs; the cut variants are not the physics (a diagnostic, nothing else).
 """
 
 import argparse
+import os
 import sys
 import time
 from pathlib import Path
@@ -54,18 +59,25 @@ def program(mx, calls: int):
 
 def variant(mx, ds, name: str, calls: int, repeats: int) -> dict:
     m = mx
-    patches = []
-    if name.startswith("iters="):
-        m = mx.replace(opt=mx.opt.replace(iterations=int(name.split("=")[1])))
-    elif name == "no_search":
-        patches.append((line_search, "minimise", lambda *a: jnp.float32(1.0)))
-    elif name == "no_solve":
-        patches.append((newton, "_cho_solve", lambda a, g, n: g))
-    elif name != "full":
-        raise SystemExit(f"unknown variant {name!r}")
+    patches, env = [], {}
+    for part in name.split(","):
+        if part.startswith("iters="):
+            m = m.replace(opt=m.opt.replace(iterations=int(part.split("=")[1])))
+        elif part.startswith("warps="):
+            env[newton.WARPS_ENV] = part.split("=")[1]
+        elif part.startswith("block="):
+            env[newton.BLOCK_ENV] = part.split("=")[1]
+        elif part == "no_search":
+            patches.append((line_search, "minimise", lambda *a, **k: jnp.float32(1.0)))
+        elif part == "no_solve":
+            patches.append((newton, "_cho_solve", lambda a, g, n: g))
+        elif part != "full":
+            raise SystemExit(f"unknown variant {part!r}")
     saved = [(mod, attr, getattr(mod, attr)) for mod, attr, _ in patches]
     for mod, attr, new in patches:
         setattr(mod, attr, new)
+    old_env = {k: os.environ.get(k) for k in env}
+    os.environ.update(env)
     try:
         t0 = time.perf_counter()
         fn = program(m, calls).lower(ds).compile()
@@ -73,6 +85,8 @@ def variant(mx, ds, name: str, calls: int, repeats: int) -> dict:
     finally:
         for mod, attr, old in saved:
             setattr(mod, attr, old)
+        for k, v in old_env.items():
+            os.environ.pop(k) if v is None else os.environ.__setitem__(k, v)
     out = jax.block_until_ready(fn(ds))
     times = []
     for _ in range(repeats):
@@ -81,6 +95,7 @@ def variant(mx, ds, name: str, calls: int, repeats: int) -> dict:
         times.append(time.perf_counter() - t0)
     return {"variant": name, "iterations": int(m.opt.iterations), "compile (s)": compile_s,
             "us/call": 1e6 * float(np.median(times)) / calls,
+            "mean |qacc|": float(np.mean(np.abs(np.asarray(out)))),
             "finite": bool(np.all(np.isfinite(np.asarray(out))))}
 
 

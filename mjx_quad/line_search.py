@@ -20,6 +20,7 @@ refused by `supports`.
 
 from __future__ import annotations
 
+import jax
 import jax.numpy as jnp
 import mujoco
 
@@ -38,20 +39,45 @@ def supports(m) -> str | None:
     return None
 
 
-def minimise(jaref, jv, efc_d, always, gauss_lin, gauss_quad):
+def minimise(jaref, jv, efc_d, always, gauss_lin, gauss_quad, block: int | None = None):
     """The step alpha that minimises gauss_lin alpha + gauss_quad alpha^2 + sum over active rows
-    of 0.5 efc_d (jaref + alpha jv)^2, a row active where jaref + alpha jv < 0 or `always`."""
+    of 0.5 efc_d (jaref + alpha jv)^2, a row active where jaref + alpha jv < 0 or `always`.
+    `block`: bracket the minimum `block` kinks at a time (a loop over blocks of the rows x rows
+    reduction: less to hold at once, for a GPU kernel's registers); the same kinks and slopes."""
     lin = efc_d * jv * jaref               # each row's derivative: lin + 2 alpha quad
     quad = 0.5 * efc_d * jv * jv
     kinked = (jv != 0) & ~always
     kink = jnp.where(kinked, -jaref / jnp.where(kinked, jv, 1.0), 0.0)
-    # The derivative at every kink k (rows i on the last axis); a row's own kink adds ~0 there.
-    x = jaref[None, :] + kink[:, None] * jv[None, :]
-    on = (x < 0) | always[None, :]
-    slope = (gauss_lin + 2 * kink * gauss_quad
-             + jnp.sum(jnp.where(on, lin[None, :] + 2 * kink[:, None] * quad[None, :], 0.0), -1))
-    lo = jnp.max(jnp.where(kinked & (slope <= 0), kink, -jnp.inf))
-    hi = jnp.min(jnp.where(kinked & (slope > 0), kink, jnp.inf))
+
+    def bracket(kink_b, kinked_b):
+        # The derivative at each kink k of the block (rows i on the last axis); a row's own kink
+        # adds ~0 there. The block's kinks below and above the minimum.
+        x = jaref[None, :] + kink_b[:, None] * jv[None, :]
+        on = (x < 0) | always[None, :]
+        slope = (gauss_lin + 2 * kink_b * gauss_quad
+                 + jnp.sum(jnp.where(on, lin[None, :] + 2 * kink_b[:, None] * quad[None, :], 0.0),
+                           -1))
+        return (jnp.max(jnp.where(kinked_b & (slope <= 0), kink_b, -jnp.inf)),
+                jnp.min(jnp.where(kinked_b & (slope > 0), kink_b, jnp.inf)))
+
+    rows = jaref.shape[0]
+    if block is None or block >= rows:
+        lo, hi = bracket(kink, kinked)
+    else:
+        # kinks [b * block, (b + 1) * block) picked by a masked sum: a kernel cannot index a value
+        pick = (jax.lax.broadcasted_iota(jnp.int32, (block, rows), 1)
+                - jax.lax.broadcasted_iota(jnp.int32, (block, rows), 0))
+        kinked_f = kinked.astype(jnp.float32)
+
+        def one(b, lohi):
+            sel = pick == b * block
+            kb = jnp.sum(jnp.where(sel, kink[None, :], 0.0), axis=1)
+            on_b = jnp.sum(jnp.where(sel, kinked_f[None, :], 0.0), axis=1) > 0
+            lo_b, hi_b = bracket(kb, on_b)
+            return jnp.maximum(lohi[0], lo_b), jnp.minimum(lohi[1], hi_b)
+
+        lo, hi = jax.lax.fori_loop(0, -(-rows // block), one,
+                                   (jnp.float32(-jnp.inf), jnp.float32(jnp.inf)))
     # A point strictly between the two kinks, where the active set is the minimum's.
     lo_f, hi_f = jnp.isfinite(lo), jnp.isfinite(hi)
     inner = jnp.where(lo_f & hi_f, 0.5 * (lo + hi),

@@ -41,6 +41,7 @@ _MINVAL = mujoco.mjMINVAL
 _MAX_ROWS = 256   # padded constraint rows `solve_constraints` takes (`fits`)
 WARPS_ENV = "MJX_QUAD_NEWTON_WARPS"   # a benchmark knob: warps of each kernel's program
 _WARPS = 4
+BLOCK_ENV = "MJX_QUAD_NEWTON_SEARCH_BLOCK"   # a benchmark knob: the line search's kinks a block
 
 
 def warps() -> int:
@@ -66,6 +67,17 @@ def supports(m) -> str | None:
     if m.nv > 64:
         return f"it holds the dofs in registers, at most 64 (the model has {m.nv})"
     return None
+
+
+def search_block() -> int | None:
+    """Kinks the fused solver's line search brackets at a time (`BLOCK_ENV`, read at trace time;
+    default all of them at once)."""
+    raw = os.environ.get(BLOCK_ENV, "").strip()
+    if not raw or raw == "0":
+        return None
+    if raw not in ("16", "32", "64"):
+        raise ValueError(f"{BLOCK_ENV}={raw!r}: use 16, 32 or 64 (0: all at once)")
+    return int(raw)
 
 
 def _iota(rows: int):
@@ -194,6 +206,7 @@ def _solver_kernel(n, always_rows, iterations, warm, m_ref, j_ref, d_ref, aref_r
     """MJX-JAX's `solver.solve` (Newton, pyramidal cones, no friction loss, the exact line
     search) for one robot, every trip in registers."""
     from mjx_quad.line_search import minimise
+    block = search_block()
     mass, jac, efc_d, aref = m_ref[...], j_ref[...], d_ref[...], aref_ref[...]
     qfrc_smooth, qacc_smooth = fs_ref[...], as_ref[...]
     rows, dofs = jac.shape
@@ -235,7 +248,7 @@ def _solver_kernel(n, always_rows, iterations, warm, m_ref, j_ref, d_ref, aref_r
         mv, jv = mul_m(search), mul_j(search)
         alpha = minimise(jaref, jv, efc_d, always,
                          jnp.sum(search * ma) - jnp.sum(search * qfrc_smooth),
-                         0.5 * jnp.sum(search * mv))
+                         0.5 * jnp.sum(search * mv), block)
         q2, ma2, jaref2 = qacc + alpha * search, ma + alpha * mv, jaref + alpha * jv
         active2, force2, qfrc2, cost2 = constraint(q2, ma2, jaref2)
         grad2, mgrad2 = gradient(ma2, qfrc2, active2)

@@ -44,6 +44,10 @@ def test_minimise_finds_the_minimum_of_a_piecewise_quadratic():
     left = _cost(alpha - h, jaref, jv, efc_d, always, lin, quad)
     right = _cost(alpha + h, jaref, jv, efc_d, always, lin, quad)
     assert np.all(best <= np.minimum(left, right) + 1e-5 * scale)
+    # bracketed a block of kinks at a time (the fused kernel's option): the same minimum
+    for block in (8, 16):
+        blocked = jax.jit(jax.vmap(lambda *a: line_search.minimise(*a, block=block)))(*args)
+        np.testing.assert_allclose(np.asarray(blocked, np.float64), alpha, rtol=1e-5, atol=1e-6)
 
 
 @pytest.fixture(scope="module")
