@@ -78,6 +78,24 @@ def test_fused_step_lowers_to_triton_kernels(crashing, monkeypatch):
     assert chol(fused) == 0 < chol(plain)
 
 
+def test_kernel_knobs_lower_and_refuse_bad_values(crashing, monkeypatch):
+    """The benchmark knobs (`newton.WARPS_ENV`, `newton.BLOCK_ENV`): a one-warp kernel whose line
+    search brackets 16 kinks at a time still lowers to the two Triton kernels, and other values
+    are refused by name."""
+    mx, states, _ = crashing
+    monkeypatch.setenv(newton.WARPS_ENV, "1")
+    monkeypatch.setenv(newton.BLOCK_ENV, "16")
+    assert (newton.warps(), newton.search_block()) == (1, 16)
+    monkeypatch.setattr(jax, "default_backend", lambda: "gpu")
+    text = jax.jit(jax.vmap(lambda s: solver_loop.step(mx, s, True, "exact", True).qacc)).trace(
+        states).lower(lowering_platforms=("cuda",)).as_text()
+    assert text.count("__gpu$xla.gpu.triton") == 2
+    for env, bad in ((newton.WARPS_ENV, "3"), (newton.BLOCK_ENV, "10")):
+        monkeypatch.setenv(env, bad)
+        with pytest.raises(ValueError, match=env):
+            newton.warps() if env == newton.WARPS_ENV else newton.search_block()
+
+
 def test_solve_mass_is_mjx_factor_and_solve():
     """`solve_mass`, the drop-in for MJX's dense `factor_m` + `solve_m`, against a float64 solve
     (one vector, and columns)."""
