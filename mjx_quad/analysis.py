@@ -220,7 +220,8 @@ def analyze(result, out_dir: str | os.PathLike, engine: str = "native",
     legs = None
     if result.config.leg_choices is not None:   # co-evolved legs, generation by generation
         legs = legs_by_generation(result)
-        plots.legs({"best genome": legs}, result.config.leg_choices, out / "legs.png")
+        plots.legs({"best genome": legs}, result.config.leg_choices, out / "legs.png",
+                   shares=morphology.shares_by_generation(result.config, result.history))
     plots.fitness(result.history, out / "fitness.png")
     engines = engine_comparison(cfg, genome, n=n, engines=tuple(compare)) if compare else {}
     if engines:
@@ -248,10 +249,17 @@ def analyze(result, out_dir: str | os.PathLike, engine: str = "native",
         "founder": founder_stats(drift, cfg.rhythm),
         **({} if legs is None else
            {"legs": {"choices": list(result.config.leg_choices), "chosen": cfg.leg_scale,
-                     "by_generation": legs}}),
+                     "by_generation": legs, "population_share": _shares(result)}}),
     }
     write_atomic(out / "summary.json", json.dumps(summary, indent=2, default=_json))
     return summary
+
+
+def _shares(result) -> list[list[float]] | None:
+    """The population's share on each leg choice, generation by generation (None if the run
+    did not keep them)."""
+    shares = morphology.shares_by_generation(result.config, result.history)
+    return None if shares is None else shares.tolist()
 
 
 def legs_by_generation(result) -> list[float]:

@@ -27,7 +27,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from mjx_quad import body, ga, rollout, solver_loop, xla
+from mjx_quad import body, ga, morphology, rollout, solver_loop, xla
 from mjx_quad import checkpoint as ckpt
 from mjx_quad import result as result_mod
 from mjx_quad.config import RESUME_FREE, Config
@@ -109,6 +109,8 @@ def make_generation(cfg: Config, mx) -> Callable:
             "best_distance": distance[g_best], "mean_distance": distance.mean(),
             "unstable": outcome.unstable.sum(), "best_genome": state.population[g_best],
         }
+        if cfg.leg_choices is not None:   # the population's share on each choice's legs
+            metrics.update(morphology.shares(cfg, state.population))
         population, carried_fitness, carried = ga.reproduce(
             cfg, k_next, state.population, jnp.where(blew_up, -1.0, fitness), params.ga)
         carried_fitness = jnp.maximum(carried_fitness, 0.0)   # an unstable elite (if it must be)

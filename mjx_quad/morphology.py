@@ -39,6 +39,29 @@ def choice(cfg, genome) -> float:
     return float(cfg.leg_choices[int(level(cfg, np.asarray(genome, np.float32)))])
 
 
+def share_key(scale: float) -> str:
+    """The history column of the population's share on legs `scale` (`shares`)."""
+    return f"legs_share_{scale:g}"
+
+
+def shares(cfg, genomes) -> dict:
+    """The share of a population (pop, G) on each choice's legs: {share_key(scale): share}, for
+    each generation's history (jnp inside the GA's program, or numpy)."""
+    lv = level(cfg, genomes)
+    xp = jnp if isinstance(lv, jax.Array) else np
+    return {share_key(k): xp.mean((lv == i).astype(xp.float32))
+            for i, k in enumerate(cfg.leg_choices)}
+
+
+def shares_by_generation(cfg, history) -> np.ndarray | None:
+    """(generations, K) the population's share on each choice, generation by generation; None
+    for a history without them (no co-evolved legs, or a run saved before they were kept)."""
+    keys = [share_key(k) for k in cfg.leg_choices or ()]
+    if not keys or any(k not in history for k in keys):
+        return None
+    return np.stack([np.asarray(history[k], np.float64) for k in keys], axis=1)
+
+
 def fixed(cfg, genome):
     """(cfg, genome) with the legs' gene resolved: the config of a run with the genome's legs as
     a fixed leg_scale, and the controller's genes. Unchanged without `leg_choices`."""

@@ -201,11 +201,15 @@ def gene_drift(best_genome_history, path=None, rhythm: str = "square"):
     return _save(fig, path)
 
 
-def legs(series: dict, choices, path=None):
+def legs(series: dict, choices, path=None, shares=None):
     """Co-evolved legs: the leg scale the best genome of each generation chose, for each run
-    (label -> scales by generation), drawn a little apart where they coincide."""
+    (label -> scales by generation), drawn a little apart where they coincide; with `shares`
+    ((generations, K), `morphology.shares_by_generation`), a second panel of the population's
+    share on each choice's legs, stacked."""
     from matplotlib.ticker import MaxNLocator
-    fig, ax = plt.subplots(figsize=(6, 2.8))
+    rows = 1 if shares is None else 2
+    fig, axes = plt.subplots(rows, 1, figsize=(6, 2.8 * rows), squeeze=False, sharex=True)
+    ax = axes[0][0]
     step = 0.02 * (max(choices) - min(choices))
     for k, (label, scales) in enumerate(series.items()):
         shift = (k - (len(series) - 1) / 2) * step
@@ -215,9 +219,18 @@ def legs(series: dict, choices, path=None):
     ax.xaxis.set_major_locator(MaxNLocator(integer=True))
     ax.set_yticks(list(choices))
     ax.set_ylim(min(choices) - 0.1, max(choices) + 0.1)
-    ax.set_xlabel("generation")
     ax.set_ylabel("legs (x the asset's)")
     ax.set_title("the legs of the best genome of each generation")
+    if shares is not None:
+        ax = axes[1][0]
+        shares = np.asarray(shares)
+        ax.stackplot(np.arange(len(shares)), shares.T, labels=[f"{k:g}x" for k in choices],
+                     step="mid", alpha=0.85)
+        ax.set_ylim(0, 1)
+        ax.set_ylabel("share of the population")
+        ax.set_title("the legs of the whole population")
+        ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0), title="legs")
+    axes[-1][0].set_xlabel("generation")
     return _save(fig, path)
 
 

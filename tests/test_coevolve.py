@@ -127,11 +127,24 @@ def test_evolve_with_co_evolved_legs(tmp_path, capsys):
     legs = analysis.legs_by_generation(r)                    # the analysis' legs picture
     assert len(legs) == CO.generations and set(legs) <= set(CHOICES)
     assert legs[int(np.argmax(r.history["best"]))] == morphology.choice(CO, r.best_genome)
-    plots.legs({"run": legs, "again": legs}, CHOICES, tmp_path / "legs.png")
+    # the whole population's share on each choice, generation by generation
+    shares = morphology.shares_by_generation(CO, r.history)
+    assert shares.shape == (CO.generations, len(CHOICES))
+    np.testing.assert_allclose(shares.sum(1), 1.0, atol=1e-6)
+    np.testing.assert_allclose(shares * CO.population, np.round(shares * CO.population),
+                               atol=1e-4)   # whole genomes
+    first = np.mean(morphology.level(CO, np.asarray(evolution.init_state(CO).population))[:, None]
+                    == np.arange(len(CHOICES)), axis=0)
+    np.testing.assert_allclose(shares[0], first, atol=1e-6)   # generation 0 is the random one
+    assert morphology.shares_by_generation(TINY, r.history) is None
+    plots.legs({"run": legs, "again": legs}, CHOICES, tmp_path / "legs.png", shares=shares)
     assert (tmp_path / "legs.png").stat().st_size > 1000
     r.save(tmp_path / "co")
+    header = (tmp_path / "co" / "history.csv").read_text().splitlines()[0].split(",")
+    assert {morphology.share_key(k) for k in CHOICES} <= set(header)
     back = Result.load(tmp_path / "co")
     np.testing.assert_array_equal(back.best_genome, r.best_genome)
+    np.testing.assert_array_equal(morphology.shares_by_generation(CO, back.history), shares)
     traj = replay.replay(back.config, back.best_genome)        # the champion's own body
     assert np.isfinite(traj.distance)
     assert cli.main(["show", str(tmp_path / "co")]) == 0
