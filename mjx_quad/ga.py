@@ -63,9 +63,11 @@ def random_genomes(key, n: int, num_weights: int, scale, lo, hi, lo2, hi2, legs_
     offsets = jax.random.uniform(ko, (n, 2), minval=lo2, maxval=hi2)
     w = w.at[:, num_weights].set(period)
     w = w.at[:, num_weights + 1:].set(offsets)
-    if scale.shape[0] > size:   # the legs' gene
-        legs = jax.random.uniform(jax.random.fold_in(key, 1), (n, 1), minval=0.0, maxval=legs_hi)
-        w = jnp.concatenate([w, legs], axis=1)
+    if scale.shape[0] > size:   # the legs' gene: each choice equally likely (the end choices
+        # round from half-width intervals of [0, legs_hi], so the draw spans half a step more)
+        legs = jax.random.uniform(jax.random.fold_in(key, 1), (n, 1), minval=-0.5,
+                                  maxval=legs_hi + 0.5)
+        w = jnp.concatenate([w, jnp.clip(legs, 0.0, legs_hi)], axis=1)
     return w
 
 

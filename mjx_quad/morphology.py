@@ -2,7 +2,9 @@
 
 A genome ends with one more gene, g in [0, K - 1] for K choices, and its robot's legs are
 `leg_choices[round(g)]` times the asset's (as `Config.leg_scale` makes them for a whole run).
-The gene starts uniform over [0, K - 1], mutates with the others' probability by
+The gene starts with each choice equally likely (uniform over [-0.5, K - 0.5], clipped to the
+range [0, K - 1]: uniform over the range itself would give the two end choices, which round from
+half-width intervals, half the share of the others), mutates with the others' probability by
 N(0, mutation_scale) x (K - 1) / 4, and is clipped to the range (`ga`).
 
 Each choice is a body MuJoCo compiles (`body.load_for` with that leg_scale: masses, inertias,

@@ -68,6 +68,10 @@ def test_the_gene_starts_and_mutates_in_range():
     assert pop.shape == (200, cfg.genome_size)
     assert legs.min() >= 0 and legs.max() <= 2 and legs.std() > 0.3   # spread over the choices
     assert set(np.asarray(morphology.level(cfg, pop))) == {0, 1, 2}
+    # each choice equally likely at the start (not 1/4, 1/2, 1/4, as a uniform gene would give)
+    many = np.asarray(ga.init_population(dataclasses.replace(CO, population=6000), key))
+    share = np.bincount(np.asarray(morphology.level(cfg, many)), minlength=3) / 6000
+    np.testing.assert_allclose(share, 1 / 3, atol=0.025)
     # the controller's genes are those of a run without co-evolved legs, bit for bit
     plain = np.asarray(ga.init_population(dataclasses.replace(cfg, leg_choices=None), key))
     np.testing.assert_array_equal(pop[:, :-1], plain)
