@@ -23,6 +23,11 @@ MJX's reads the upper), so a step agrees with MJX's to rounding (about 1e-5 of t
 acceleration), and a kernel's sums run in a fixed order with no atomics, so runs repeat. On a GPU
 the kernels compile through Triton; anywhere else `pallas_call` runs in interpret mode (the same
 kernel as plain JAX operations: for tests, slow).
+
+Two environment variables, read when a program is traced, are benchmark knobs, not settings:
+`MJX_QUAD_NEWTON_WARPS` (the warps of a kernel's program; 4, the fastest measured) and
+`MJX_QUAD_NEWTON_SEARCH_BLOCK` (the line search's kinks bracketed at a time, for a program of
+fewer warps; benchmarks/kernel_parts.py, RESULTS.md session 28).
 """
 
 from __future__ import annotations
