@@ -201,10 +201,14 @@ def chunk_length(cfg: Config) -> int:
 
 def progress_line(cfg: Config, gen: int, m: dict, steps_per_s: float) -> str:
     dist = float(m["best_distance"][-1])
+    legs = ""
+    if cfg.leg_choices is not None and morphology.share_key(cfg.leg_choices[0]) in m:
+        legs = "  legs " + " ".join(f"{k:g}x {float(m[morphology.share_key(k)][-1]):.0%}"
+                                    for k in cfg.leg_choices)
     return (f"gen {gen:4d}/{cfg.generations}  best {float(m['best'][-1]):8.4f} "
             f"({dist:+.3f} {cfg.unit})  "
             f"mean {float(m['mean'][-1]):8.4f}  best-so-far {float(m['best_so_far'][-1]):8.4f}  "
-            f"unstable {int(m['unstable'][-1])}  {steps_per_s:,.0f} robot-steps/s")
+            f"unstable {int(m['unstable'][-1])}{legs}  {steps_per_s:,.0f} robot-steps/s")
 
 
 def evolve(cfg: Config, *, progress: Callable[[str], None] | None = print, mj_model=None,

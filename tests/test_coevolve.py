@@ -125,7 +125,11 @@ def test_native_engine_agrees_on_mixed_legs(mixed):
 
 
 def test_evolve_with_co_evolved_legs(tmp_path, capsys):
-    r = evolve(CO, progress=None)
+    lines = []
+    r = evolve(CO, progress=lines.append)
+    last = r.history
+    assert any(f"legs 0.75x {last['legs_share_0.75'][-1]:.0%} 1x {last['legs_share_1'][-1]:.0%} "
+               f"1.5x {last['legs_share_1.5'][-1]:.0%}" in line for line in lines), lines
     assert r.best_genome.shape == (CO.genome_size,)
     assert 0 <= r.best_genome[-1] <= 2
     legs = analysis.legs_by_generation(r)                    # the analysis' legs picture
