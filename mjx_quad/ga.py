@@ -11,7 +11,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from mjx_quad import policy
+from mjx_quad import morphology, policy
 from mjx_quad.pytree import pytree_dataclass
 
 
@@ -33,7 +33,7 @@ def init_population(cfg, key) -> jax.Array:
     neural rhythm, recurrent weights) uniform in +-init_weight_scale, output weights uniform in
     +-init_output_scale, then the rhythm genes: period uniform in init_period and offsets in
     [0, 1), or (neural) tau uniform in init_tau and couplings in +-init_weight_scale; then, with
-    co-evolved legs, the legs' gene uniform in [0, choices - 1] (`morphology`)."""
+    co-evolved legs, the legs' gene with each choice equally likely (`morphology`)."""
     return random_genomes(key, cfg.population, cfg.num_weights, *init_ranges(cfg))
 
 
@@ -47,7 +47,7 @@ def init_ranges(cfg) -> tuple[np.ndarray, np.float32, np.float32, np.float32, np
         (lo, hi), (lo2, hi2) = cfg.init_tau, (-cfg.init_weight_scale, cfg.init_weight_scale)
     else:
         (lo, hi), (lo2, hi2) = cfg.init_period, (0.0, 1.0)
-    legs_hi = 0 if cfg.leg_choices is None else len(cfg.leg_choices) - 1
+    legs_hi = 0 if cfg.leg_choices is None else morphology.gene_top(cfg)
     return (scale.astype(np.float32), np.float32(lo), np.float32(hi), np.float32(lo2),
             np.float32(hi2), np.float32(legs_hi))
 
@@ -110,7 +110,7 @@ def mutate(cfg, key, genomes: jax.Array, params: GAParams) -> jax.Array:
         offsets = jnp.mod(genomes[:, r] + jnp.where(mask[:, r], noise[:, r] / 4, 0.0), 1.0)
     parts = [w, period[:, None], offsets]
     if cfg.leg_choices is not None:
-        top = len(cfg.leg_choices) - 1
+        top = morphology.gene_top(cfg)
         legs = genomes[:, nw + 3] + jnp.where(mask[:, nw + 3], noise[:, nw + 3] * top / 4, 0.0)
         parts.append(jnp.clip(legs, 0.0, top)[:, None])
     return jnp.concatenate(parts, axis=1)

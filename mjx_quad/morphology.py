@@ -29,11 +29,16 @@ import jax.numpy as jnp
 import numpy as np
 
 
+def gene_top(cfg) -> int:
+    """The top of the legs' gene's range [0, K - 1]."""
+    return len(cfg.leg_choices) - 1
+
+
 def level(cfg, genome):
     """The choice index a genome's (or a batch of genomes') legs' gene selects (jnp or numpy)."""
     xp = jnp if isinstance(genome, jax.Array) else np
     g = genome[..., cfg.controller_size]
-    return xp.clip(xp.round(g), 0, len(cfg.leg_choices) - 1).astype(xp.int32)
+    return xp.clip(xp.round(g), 0, gene_top(cfg)).astype(xp.int32)
 
 
 def choice(cfg, genome) -> float:

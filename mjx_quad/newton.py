@@ -49,14 +49,19 @@ _WARPS = 4
 BLOCK_ENV = "MJX_QUAD_NEWTON_SEARCH_BLOCK"   # a benchmark knob: the line search's kinks a block
 
 
-def warps() -> int:
-    """Warps a kernel's Triton program runs on (`WARPS_ENV`, read at trace time; default 4)."""
-    raw = os.environ.get(WARPS_ENV, "").strip()
+def _knob(env: str, allowed: tuple[str, ...], default):
+    """A benchmark knob's integer value from `env` (read at trace time), `default` if unset."""
+    raw = os.environ.get(env, "").strip()
     if not raw:
-        return _WARPS
-    if raw not in ("1", "2", "4", "8", "16"):
-        raise ValueError(f"{WARPS_ENV}={raw!r}: use 1, 2, 4, 8 or 16")
+        return default
+    if raw not in allowed:
+        raise ValueError(f"{env}={raw!r}: use {', '.join(allowed)}")
     return int(raw)
+
+
+def warps() -> int:
+    """Warps a kernel's Triton program runs on (`WARPS_ENV`; default 4)."""
+    return _knob(WARPS_ENV, ("1", "2", "4", "8", "16"), _WARPS)
 
 
 def _pow2(n: int) -> int:
@@ -75,14 +80,9 @@ def supports(m) -> str | None:
 
 
 def search_block() -> int | None:
-    """Kinks the fused solver's line search brackets at a time (`BLOCK_ENV`, read at trace time;
-    default all of them at once)."""
-    raw = os.environ.get(BLOCK_ENV, "").strip()
-    if not raw or raw == "0":
-        return None
-    if raw not in ("16", "32", "64"):
-        raise ValueError(f"{BLOCK_ENV}={raw!r}: use 16, 32 or 64 (0: all at once)")
-    return int(raw)
+    """Kinks the fused solver's line search brackets at a time (`BLOCK_ENV`; default, or 0, all
+    of them at once)."""
+    return _knob(BLOCK_ENV, ("0", "16", "32", "64"), 0) or None
 
 
 def _iota(rows: int):
