@@ -175,7 +175,7 @@ def analyze(result, out_dir: str | os.PathLike, engine: str = "native",
     unit = traj.unit
     say(f"replayed the best genome on {engine}: {traj.distance:+.3f} {unit}")
     turns = None
-    if cfg.task == "turn":
+    if cfg.steered:
         right = replay.replay(cfg, genome, engine=engine,
                               perturb=replay.single_perturbation(steer=-1.0))
         plots.turn_paths({"asked left (+1)": traj, "asked right (-1)": right},
@@ -183,8 +183,13 @@ def analyze(result, out_dir: str | os.PathLike, engine: str = "native",
         turns = {"left_rad": traj.turn, "right_rad": right.turn,
                  "left_xy_m": traj.final_qpos[:2].tolist(),
                  "right_xy_m": right.final_qpos[:2].tolist()}
-        say(f"asked left it turned {np.degrees(traj.turn):+.0f} deg, asked right "
-            f"{np.degrees(right.turn):+.0f} deg")
+        said = (f"asked left it turned {np.degrees(traj.turn):+.0f} deg, asked right "
+                f"{np.degrees(right.turn):+.0f} deg")
+        if cfg.task == "steer":
+            turns.update(left_m=traj.distance, right_m=right.distance)
+            said += (f"; along the bearings {traj.distance:+.2f} m left, "
+                     f"{right.distance:+.2f} m right")
+        say(said)
     plots.footfall(traj, out / "footfall.png")
     plots.neural_traces(traj, cfg, out / "neural_traces.png")
     lags = {name: plots.lag_stats(traj, cfg.symmetry, leg)
@@ -196,10 +201,12 @@ def analyze(result, out_dir: str | os.PathLike, engine: str = "native",
                                   for k, v in frag.items()))
     if turns is not None:   # the first group's re-trials alternate the commands, left first
         d = np.asarray(next(iter(frag.values()))["distances"])
-        turns.update(retrials_left_rad=float(d[0::2].mean()),
-                     retrials_right_rad=float(d[1::2].mean()))
-        say(f"re-trials turned as asked: left {turns['retrials_left_rad']:+.2f} rad, right "
-            f"{turns['retrials_right_rad']:+.2f} rad (means of {len(d[0::2])} and {len(d[1::2])})")
+        u = unit   # rad turned, or m along the bearing
+        turns.update({f"retrials_left_{u}": float(d[0::2].mean()),
+                      f"retrials_right_{u}": float(d[1::2].mean())})
+        what = "turned as asked" if cfg.task == "turn" else "along the bearing asked"
+        say(f"re-trials {what}: left {turns[f'retrials_left_{u}']:+.2f} {u}, right "
+            f"{turns[f'retrials_right_{u}']:+.2f} {u} (means of {len(d[0::2])} and {len(d[1::2])})")
     periods = period_experiment(cfg, genome, engine=engine, n=period_n)
     genes = RHYTHM_GENES[cfg.rhythm]
     plots.period_experiment(PERIOD_FACTORS, periods, out / "period_experiment.png", unit=unit,

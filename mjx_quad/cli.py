@@ -69,7 +69,7 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--fps", type=float, default=25.0)
     r.add_argument("--size", default="320x240", help="WIDTHxHEIGHT, at most 640x480")
     r.add_argument("--steer", type=float, choices=(1.0, -1.0), default=None,
-                   help="a turn result's command: 1 asks left (the default), -1 right")
+                   help="a turn or steer result's command: 1 asks left (the default), -1 right")
     for name, parser in (("show", s), ("sweep", w), ("analyze", a), ("render", r)):
         parser.error = lambda message, name=name: _usage_error(name, message)
     return p
@@ -347,8 +347,8 @@ def _render(args) -> int:
     r = Result.load(args.result)
     perturb = None
     if args.steer is not None:
-        if r.config.task != "turn":
-            raise ValueError(f"--steer is for a turn result; {args.result} is a "
+        if not r.config.steered:
+            raise ValueError(f"--steer is for a turn or steer result; {args.result} is a "
                              f"{r.config.task} result")
         from mjx_quad.replay import single_perturbation
         perturb = single_perturbation(steer=args.steer)

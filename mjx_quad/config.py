@@ -16,7 +16,8 @@ from typing import Any
 from mjx_quad import inputs as inputs_lib
 from mjx_quad.errors import ConfigError, MissingPackageError  # noqa: F401  (raised from here)
 
-TASKS = ("walk", "stand", "turn")
+TASKS = ("walk", "stand", "turn", "steer")
+STEERED = ("turn", "steer")   # the tasks whose trials carry a left/right command (`steer` input)
 SYMMETRIES = ("two_networks", "single", "shared_outputs")
 RHYTHMS = ("square", "neural")
 # the three genes after the weights, by rhythm: the oscillator's, or the neural CPG's
@@ -55,9 +56,11 @@ class Config:
     init_period: tuple[float, float] = (0.4, 1.2)   # seconds, uniform
     period_bounds: tuple[float, float] = (0.1, 4.0)  # mutation keeps the period inside
     # trial
-    task: str = "walk"                   # "walk", "stand" or "turn": walk and turn as the
-                                         # trial's command asks (+1 left, -1 right; alternate
-                                         # trials), scored on the heading (future work)
+    task: str = "walk"                   # "walk", "stand", "turn" or "steer": turn, or walk
+                                         # towards `bearing`, as the trial's command asks (+1
+                                         # left, -1 right; alternate trials) (future work)
+    bearing: float = 0.7853981633974483  # rad, task "steer": walk towards this angle left or
+                                         # right of the start heading (pi/4)
     trial_seconds: float = 10.0
     trials: int = 1                      # perturbed trials a genome; fitness is their mean
     perturb_angle: float = 0.0           # std of initial joint-angle noise (rad)
@@ -180,6 +183,11 @@ class Config:
         return "rad" if self.task == "turn" else "m"
 
     @property
+    def steered(self) -> bool:
+        """Whether each trial carries a left/right command (tasks "turn" and "steer")."""
+        return self.task in STEERED
+
+    @property
     def rescore_elites(self) -> bool:
         """Elites are re-scored on fresh perturbations when trials are perturbed; otherwise their
         deterministic score is carried forward (never re-scored at a new batch position)."""
@@ -244,6 +252,11 @@ PRESETS: dict[str, dict[str, Any]] = {
                                                      "hip_vel", "knee_vel", "steer"),
              "perturb_angle": 0.02, "perturb_velocity": 0.05, "mutation_scale": 0.4,
              "mutation_rate": 0.4},
+}
+# Walking while turning (beyond the paper): as turn, but each trial scores the walk's fitness
+# along a bearing 45 degrees to the commanded side of the start heading.
+PRESETS["steer"] = {**PRESETS["turn"], "task": "steer"}
+PRESETS |= {
     # A neural CPG (the paper's future work): no oscillator input; the minimal network's hidden
     # layers are recurrent and coupled between legs, and must make their own rhythm. Perturbed
     # poses and mutation as in walk.
@@ -359,9 +372,12 @@ def _validate(c: Config) -> None:
     _check_gene_range(c, "init_tau", "tau_bounds", lambda low: TAU_MIN <= low, f"{TAU_MIN} <= low")
     if c.task not in TASKS:
         _fail("task", c.task, f"one of {TASKS}")
-    if c.task == "turn" and c.trials % 2:
-        _fail("trials", c.trials, "an even number with task='turn' (each genome is tried on "
-              "as many left as right commands)")
+    if c.task in STEERED and c.trials % 2:
+        _fail("trials", c.trials, f"an even number with task={c.task!r} (each genome is tried "
+              "on as many left as right commands)")
+    if not (isinstance(c.bearing, (int, float)) and not isinstance(c.bearing, bool)
+            and 0 < c.bearing < math.pi):
+        _fail("bearing", c.bearing, "an angle in (0, pi) rad, left or right of the start heading")
     if c.impl not in IMPLS:
         _fail("impl", c.impl, f"one of {IMPLS}")
     if c.line_search is not None and c.line_search not in LINE_SEARCHES:
@@ -394,6 +410,6 @@ def _validate(c: Config) -> None:
     if c.rhythm == "neural" and "oscillator" in c.input_names:
         _fail("inputs", c.inputs, "a set without 'oscillator' with rhythm='neural' (there is no "
               "imposed square wave; the recurrent hidden layer makes the rhythm)")
-    if c.task == "turn" and "steer" not in c.input_names:
-        _fail("inputs", c.inputs, "a set that includes 'steer' with task='turn' (without the "
-              "command a network cannot tell a left turn from a right one)")
+    if c.task in STEERED and "steer" not in c.input_names:
+        _fail("inputs", c.inputs, f"a set that includes 'steer' with task={c.task!r} (without "
+              "the command a network cannot tell left from right)")

@@ -369,9 +369,9 @@ def _restore(cfg: Config, resume, store, model: str, report, info
 
 def identical_trials_warning(cfg: Config) -> str | None:
     """A warning when a genome's `cfg.trials` trials would repeat one another (nothing perturbed;
-    a turn task's trials alternate two commands): the run costs that many times the compute for
-    the score of one (of two)."""
-    kinds = 2 if cfg.task == "turn" else 1
+    a steered task's trials alternate two commands): the run costs that many times the compute
+    for the score of one (of two)."""
+    kinds = 2 if cfg.steered else 1
     if cfg.trials > kinds and not cfg.perturbed:
         what = "the same trial" if kinds == 1 else "each command's trial"
         return (f"warning: trials={cfg.trials} with no perturbation (perturb_angle, "

@@ -28,7 +28,7 @@ INPUTS: dict[str, tuple[str, int]] = {
     "knee_pos": ("leg", 1),        # own knee angle (rad)
     "hip_vel": ("leg", 1),         # own hip velocity / max_joint_speed
     "knee_vel": ("leg", 1),        # own knee velocity / max_joint_speed
-    "steer": ("leg", 1),           # the trial's turn command (task "turn": +1 left, -1 right;
+    "steer": ("leg", 1),           # the trial's command (tasks "turn", "steer": +1 left, -1 right;
                                    # other tasks 0), signed by side: +command on the left legs,
                                    # -command on the right, so the copied networks can differ
 }

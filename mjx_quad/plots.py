@@ -279,12 +279,18 @@ def engines(groups: dict[str, np.ndarray], path=None, unit="m"):
 
 def turn_paths(trajs: dict, path=None):
     """The torso's path seen from above in trials of each command (name -> Trajectory), with its
-    heading at the end: does the walker turn the way it is asked?"""
+    heading at the end: does the walker turn the way it is asked? A steer trial's bearing is
+    drawn as a dotted line from the start, and its label gives the distance along it."""
     fig, ax = plt.subplots(figsize=(5.5, 5.0))
     for (name, t), color in zip(trajs.items(), ("tab:blue", "tab:red", "tab:green")):
         xy = np.concatenate([t.torso_pos[:, :2], t.final_qpos[None, :2]])
-        ax.plot(xy[:, 0], xy[:, 1], color=color,
-                label=f"{name}: turned {np.degrees(t.turn):+.0f} deg")
+        label = f"{name}: turned {np.degrees(t.turn):+.0f} deg"
+        if t.bearing is not None:
+            label += f", {t.distance:+.2f} m along the bearing"
+            reach = max(1.0, float(np.abs(xy).max()))
+            b = t.steer * t.bearing
+            ax.plot([0, reach * np.cos(b)], [0, reach * np.sin(b)], ":", color=color, lw=1)
+        ax.plot(xy[:, 0], xy[:, 1], color=color, label=label)
         h = t.heading[-1]
         ax.annotate("", xy=xy[-1] + 0.15 * np.array([np.cos(h), np.sin(h)]), xytext=xy[-1],
                     arrowprops={"arrowstyle": "->", "color": color})
@@ -292,7 +298,9 @@ def turn_paths(trajs: dict, path=None):
     ax.set_aspect("equal", adjustable="datalim")
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m), left is +")
-    ax.set_title("turning on command: the torso's path")
+    steer = any(t.bearing is not None for t in trajs.values())
+    ax.set_title("walking towards a commanded bearing: the torso's path" if steer
+                 else "turning on command: the torso's path")
     ax.legend(fontsize=8)
     return _save(fig, path)
 

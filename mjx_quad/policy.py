@@ -128,7 +128,7 @@ class Senses:
     osc: jax.Array         # (4,) oscillator signal of each leg
     friction: jax.Array    # ()
     strength: jax.Array    # ()
-    steer: jax.Array       # () the turn command, +1 left, -1 right, 0 none
+    steer: jax.Array       # () the left/right command, +1 left, -1 right, 0 none
     limb: jax.Array | None = None   # () the limb length, where it is each robot's own
 
 

@@ -56,7 +56,8 @@ class Trajectory:
     peak_speed_sq: float    # the torso's peak squared linear speed over the trial (m^2/s^2)
     ground: np.ndarray | None = None   # (NROW, NCOL) heights (m) of the trial's rough ground
                                        # (mjx_quad.terrain), None on the flat floor
-    steer: float | None = None   # the turn command of a turn-task trial (+1 left, -1 right)
+    steer: float | None = None   # the command of a steered trial (+1 left, -1 right)
+    bearing: float | None = None   # rad, a steer-task trial's: progress is along it, not turned
 
     @property
     def torso_pos(self) -> np.ndarray:
@@ -93,17 +94,21 @@ class Trajectory:
 
     @property
     def distance(self) -> float:
-        """The task's progress, 0 if unstable (as in `rollout`): forward x displacement (m), or
-        in a turn trial the heading change in the commanded direction (rad)."""
+        """The task's progress, 0 if unstable (as in `rollout`): forward x displacement (m), in
+        a turn trial the heading change in the commanded direction (rad), in a steer trial the
+        displacement along the commanded bearing (m)."""
         if self.unstable:
             return 0.0
+        dx, dy = self.final_qpos[:2] - self.qpos[0, :2]
+        if self.bearing is not None:
+            return float(rollout.along_bearing(self.bearing, dx, dy, self.steer))
         if self.steer is not None:
             return self.steer * self.turn
-        return float(self.final_qpos[0] - self.qpos[0, 0])
+        return float(dx)
 
     @property
     def unit(self) -> str:
-        return "rad" if self.steer is not None else "m"
+        return "rad" if self.steer is not None and self.bearing is None else "m"
 
     @property
     def duration(self) -> float:
@@ -124,7 +129,7 @@ def single_perturbation(qpos=None, qvel=None, friction_scale: float = 1.0,
                         terrain: int = 0, steer: float = 1.0) -> rollout.Perturbation:
     """A one-trial start perturbation: (8,) joint-angle and (8,) joint-velocity offsets, a
     friction scale, the seed of the trial's rough ground (used on rough terrain only) and the
-    turn command (turn task only; +1 left, -1 right)."""
+    command (steered tasks only; +1 left, -1 right)."""
     z = np.zeros(8, np.float32)
     return rollout.Perturbation(qpos=np.asarray(z if qpos is None else qpos, np.float32),
                                 qvel=np.asarray(z if qvel is None else qvel, np.float32),
@@ -148,7 +153,7 @@ def replay(cfg, genome, engine: str = "native", perturb: rollout.Perturbation | 
 
     `perturb` (see `single_perturbation`) offsets the start joint angles and velocities, scales
     the floor friction, picks the rough ground (terrain seed 0 if not given) and gives a turn
-    task's command (+1, a left turn, if not given); `physics`
+    or steer task's command (+1, left, if not given); `physics`
     overrides the config's friction, pitch, strength, carpet friction and bump height.
     """
     check_engine(engine)
@@ -163,9 +168,9 @@ def replay(cfg, genome, engine: str = "native", perturb: rollout.Perturbation | 
     rec = {k: np.asarray(v)[0] for k, v in rec.items()}
     ground = (_ground(pert.terrain[0], phys.rough_height) if cfg.terrain == "rough" else None)
     rec.pop("turn")   # Trajectory.turn has it from the record
-    steer = float(pert.steer[0]) if cfg.task == "turn" else None
+    steer = float(pert.steer[0]) if cfg.steered else None
     return Trajectory(engine=engine, time=np.arange(cfg.steps) * TIMESTEP, ground=ground,
-                      steer=steer,
+                      steer=steer, bearing=cfg.bearing if cfg.task == "steer" else None,
                       contacts=rec.pop("contacts").astype(bool),
                       shin_contacts=rec.pop("shin_contacts").astype(bool),
                       peak_speed_sq=float(rec.pop("peak_speed_sq")), **rec)
@@ -176,7 +181,7 @@ def distances(cfg, genome, pert: rollout.Perturbation, engine: str = "native",
     """Distance (K,) and unstable flag (K,) of `genome` on K trials perturbed by `pert`
     (fields with a leading (K,) axis, as from `rollout.sample_perturbation`). The distance is
     the task's progress, as `rollout.Outcome.distance`: in a turn task, radians turned as
-    commanded."""
+    commanded; in a steer task, metres along the commanded bearing."""
     check_engine(engine)
     cfg, genome = morphology.fixed(cfg, _check_genome(cfg, genome))
     phys = body.physics_from_config(cfg) if physics is None else physics
@@ -191,7 +196,10 @@ def distances(cfg, genome, pert: rollout.Perturbation, engine: str = "native",
     bad = _unstable(q, v, rec["peak_speed_sq"])
     if cfg.task == "turn":
         return np.where(bad, 0.0, pert.steer * rec["turn"]), bad
-    x0 = np.float32(body.start_pose(cfg.task, cfg.leg_scale)[0][0])
+    x0, y0 = np.float32(body.start_pose(cfg.task, cfg.leg_scale)[0][:2])
+    if cfg.task == "steer":
+        return np.where(bad, 0.0, rollout.along_bearing(cfg.bearing, q[:, 0] - x0, q[:, 1] - y0,
+                                                        np.asarray(pert.steer))), bad
     return np.where(bad, 0.0, q[:, 0] - x0), bad
 
 
@@ -214,7 +222,7 @@ def _policy_record(cfg, genome, i, qpos, qvel, grav, friction, strength, steer, 
     the next CTRNN state (the neural rhythm; None otherwise)."""
     c = policy.decode(cfg, genome)
     osc = policy.rhythm(cfg, c, i * TIMESTEP, state)
-    steer = steer if cfg.task == "turn" else 0.0
+    steer = steer if cfg.steered else 0.0
     s = policy.sense(cfg, qpos, qvel, grav, osc, friction, strength, steer)
     x = policy.network_inputs(cfg, s)
     u, out, state = policy.act(cfg, c, x, state)

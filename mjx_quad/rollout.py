@@ -7,6 +7,9 @@ Fitness, turning (task "turn", the paper's future work): each trial commands a l
 right (-1) turn, alternately; its progress is the torso's heading change in the commanded
 direction (rad, unwrapped step by step, so whole circles count), and fitness is its square, zero
 for turning the other way: the walk fitness with heading in place of x.
+Fitness, walking while turning (task "steer"): the same commands; progress is the torso's
+displacement along the bearing `Config.bearing` to the commanded side of the start heading, and
+fitness is the walk's on it. The legs swing fore and aft only, so the robot must turn to gain.
 Fitness, standing: the torso's mean height over the second half of the trial, as a fraction of
 the way from folded (0) to standing straight (1), clipped to [0, 1.5]. It rewards getting up and
 staying up; starting folded, doing nothing scores 0.
@@ -21,6 +24,7 @@ from __future__ import annotations
 import dataclasses
 import functools
 import importlib.util
+import math
 import os
 import warnings
 
@@ -56,7 +60,7 @@ class Outcome:
 
     distance: jax.Array   # the task's progress, 0 if unstable: forward x displacement of the torso
                           # (m; walk, stand), its heading change in the commanded direction
-                          # (rad; turn)
+                          # (rad; turn), its displacement along the commanded bearing (m; steer)
     fitness: jax.Array
     unstable: jax.Array   # bool
 
@@ -71,8 +75,8 @@ class Perturbation:
     friction_scale: jax.Array  # (batch,)
     terrain: jax.Array       # (batch,) uint32 seed of the trial's rough ground (terrain.heights);
                              # unused on flat terrain
-    steer: jax.Array         # (batch,) the trial's turn command, +1 left, -1 right; used by the
-                             # turn task only (the others command 0)
+    steer: jax.Array         # (batch,) the trial's command, +1 left, -1 right; used by the
+                             # steered tasks only (the others command 0)
 
 
 def commands(batch: int) -> jax.Array:
@@ -110,6 +114,12 @@ def heading(quat, xp=jnp):
 def heading_step(before, after, xp=jnp):
     """The heading change from yaw `before` to `after`, taken as the one under half a turn."""
     return xp.mod(after - before + xp.pi, 2 * xp.pi) - xp.pi
+
+
+def along_bearing(bearing: float, dx, dy, steer):
+    """Task "steer"'s progress: the displacement (dx, dy) along the angle `bearing` (rad) to the
+    side `steer` commands (+1 left, -1 right) of the start heading."""
+    return dx * math.cos(bearing) + steer * dy * math.sin(bearing)
 
 
 # Name of the vmapped axis over runs (sweep programs), so that a trial can count every robot of
@@ -271,13 +281,13 @@ def _trial(cfg, mx, phys, d0, genome, pert_qpos, pert_qvel, friction_scale, terr
     legs = None if cfg.leg_choices is None else morphology.level(cfg, genome)
     m, d = trial_start(cfg, mx, phys, d0, pert_qpos, pert_qvel, scale, terrain_seed, legs)
     mu = carpet_mu(phys, scale)
-    x0 = d.qpos[0]
+    x0, y0 = d.qpos[0], d.qpos[1]
     ctrl = policy.decode(cfg, genome)
     grav = body.gravity(phys.pitch)
     steps = cfg.steps
     half = steps // 2
     turn = cfg.task == "turn"
-    steer = steer if turn else 0.0
+    steer = steer if cfg.steered else 0.0
 
     def step(carry, i):
         # acc: heights of the second half, or (turn) heading steps; y: the CTRNN's state or None
@@ -298,9 +308,14 @@ def _trial(cfg, mx, phys, d0, genome, pert_qpos, pert_qvel, friction_scale, terr
     (d, acc, peak, _, _), _ = jax.lax.scan(step, start, jnp.arange(steps), unroll=cfg.unroll)
     q = d.qpos
     unstable = is_unstable(q, d.qvel, peak)
-    progress = steer * acc if turn else q[0] - x0
+    if turn:
+        progress = steer * acc
+    elif cfg.task == "steer":
+        progress = along_bearing(cfg.bearing, q[0] - x0, q[1] - y0, steer)
+    else:
+        progress = q[0] - x0
     distance = jnp.where(unstable, 0.0, progress)
-    if cfg.task in ("walk", "turn"):
+    if cfg.task != "stand":
         fitness = jnp.maximum(distance, 0.0) ** 2
     else:
         mean_h = acc / (steps - half)

@@ -24,10 +24,12 @@ AXIS_LABELS = {"friction": "floor friction coefficient",
 
 
 def fitness_label(task: str, what: str) -> str:
-    """`what` fitness with its unit: the squared forward distance or turn, or the standing
-    fraction."""
+    """`what` fitness with its unit: the squared forward distance, turn or distance along the
+    bearing, or the standing fraction."""
     unit = {"walk": "m², forward distance squared",
-            "turn": "rad², turn as commanded squared"}.get(task, "0 folded, 1 standing")
+            "turn": "rad², turn as commanded squared",
+            "steer": "m², distance along the commanded bearing squared"}.get(
+                task, "0 folded, 1 standing")
     return f"{what} fitness ({unit})"
 
 
@@ -43,7 +45,8 @@ def final_fitness_figure(sr: SweepResult, path) -> Path:
     x = [s[axis] for s in stats] if axis else list(range(len(stats)))
     fig, axes = plt.subplots(1, 2, figsize=(10, 4))
     retrial = {"walk": "best walker, re-trial distance (m)",
-               "turn": "best turner, re-trial turn as commanded (rad)"}.get(
+               "turn": "best turner, re-trial turn as commanded (rad)",
+               "steer": "best steerer, re-trial distance along the bearing (m)"}.get(
         sr.base.task, "best stander, forward drift over re-trials (m)")
     for ax, key, label in ((axes[0], "fitness", fitness_label(sr.base.task, "final best")),
                            (axes[1], "retrial_distance", retrial)):

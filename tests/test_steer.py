@@ -1,0 +1,93 @@
+"""Walking while turning (`Config(task="steer")`): the turn task's commands, with progress the
+torso's displacement along a bearing to the commanded side, scored as the walk is."""
+
+import dataclasses
+import math
+
+import jax
+import numpy as np
+import pytest
+
+from mjx_quad import Config, ConfigError, analysis, evolution, policy, replay, rollout
+from mjx_quad.config import preset
+
+STEER_INPUTS = ("bias", "oscillator", "hip_pos", "knee_pos", "hip_vel", "knee_vel", "steer")
+STEER = Config(task="steer", trials=2, inputs=STEER_INPUTS, population=6, elite_fraction=0.34,
+               generations=2, chunk=2, trial_seconds=0.5, retrials=2, seed=5, bearing=0.6)
+
+
+def test_steer_config_is_checked():
+    with pytest.raises(ConfigError, match="trials.*even"):
+        dataclasses.replace(STEER, trials=3)
+    with pytest.raises(ConfigError, match="inputs.*steer"):
+        Config(task="steer", trials=2)
+    for bad in (0.0, -0.5, math.pi, 4, True, "north"):
+        with pytest.raises(ConfigError, match="bearing"):
+            dataclasses.replace(STEER, bearing=bad)
+    p = preset("steer")
+    assert p.task == "steer" and p.steered and p.trials == 2 and "steer" in p.input_names
+    assert p.unit == "m" and p.bearing == pytest.approx(math.pi / 4)
+    assert p.input_names == preset("turn").input_names and not Config().steered
+    assert "each command's trial 2 times" in evolution.identical_trials_warning(
+        dataclasses.replace(STEER, trials=4, perturb_angle=0.0))
+
+
+def test_progress_is_the_displacement_along_the_commanded_bearing():
+    b = 0.6
+    # straight ahead scores cos(b) either way; sideways counts only on the commanded side
+    assert rollout.along_bearing(b, 1.0, 0.0, 1.0) == pytest.approx(math.cos(b))
+    assert rollout.along_bearing(b, 1.0, 0.0, -1.0) == pytest.approx(math.cos(b))
+    assert rollout.along_bearing(b, 0.0, 1.0, 1.0) == pytest.approx(math.sin(b))
+    assert rollout.along_bearing(b, 0.0, 1.0, -1.0) == pytest.approx(-math.sin(b))
+    # a walk of length L exactly along the bearing scores L
+    assert rollout.along_bearing(b, 2 * math.cos(b), -2 * math.sin(b), -1.0) == pytest.approx(2)
+
+
+def _deaf_genome(seed: int) -> np.ndarray:
+    """A random genome of STEER that moves, with the steer input's weights at zero."""
+    g = np.random.default_rng(seed).normal(0, 1.0, STEER.genome_size).astype(np.float32)
+    row = STEER_INPUTS.index("steer")
+    for a, _, _ in policy.weight_slices(STEER):
+        w = g[a].reshape(STEER.num_inputs, STEER.hidden_size)
+        w[row] = 0.0
+        g[a] = w.reshape(-1)
+    g[STEER.num_weights:] = (0.4, 0.5, 0.0)
+    return g
+
+
+def test_a_deaf_genome_scores_one_path_along_both_bearings():
+    """Deaf to the command, both trials are one trajectory (the same final state to the bit);
+    their progresses are its displacement along the left and the right bearing."""
+    g = _deaf_genome(3)
+    trajs = [replay.replay(STEER, g, engine="native",
+                           perturb=replay.single_perturbation(steer=s)) for s in (1.0, -1.0)]
+    np.testing.assert_array_equal(trajs[0].final_qpos, trajs[1].final_qpos)
+    dx, dy = trajs[0].final_qpos[:2] - trajs[0].qpos[0, :2]
+    assert abs(dx) > 1e-3 and abs(dy) > 1e-4
+    left, right = (t.distance for t in trajs)
+    assert left == pytest.approx(dx * math.cos(0.6) + dy * math.sin(0.6), rel=1e-6)
+    assert left - right == pytest.approx(2 * dy * math.sin(0.6), rel=1e-5)
+    assert trajs[0].bearing == 0.6 and trajs[0].unit == "m" and trajs[1].steer == -1.0
+    d, bad = replay.distances(STEER, g, jax.device_get(rollout.no_perturbation(2)),
+                              engine="native")
+    np.testing.assert_allclose(d, [left, right], rtol=1e-6)
+    assert not bad.any()
+
+
+def test_steer_evolution_scores_along_the_bearing_and_analyzes(tmp_path):
+    """evolve's recorded best distance is its best genome's mean progress over a left and a
+    right trial, which the C engine replays (to this short trial's engine difference); the
+    analysis reports each side's distance along its bearing and draws the paths."""
+    r = evolution.evolve(STEER, progress=None)
+    assert r.history["best_distance"].shape == (STEER.generations,)
+    d, _ = replay.distances(STEER, r.best_genome, jax.device_get(rollout.no_perturbation(2)),
+                            engine="native")
+    assert r.best_fitness == pytest.approx(float(np.mean(np.maximum(d, 0) ** 2)), rel=0.1)
+    assert r.history["best_distance"][-1] == pytest.approx(float(d.mean()), rel=0.05)
+    s = analysis.analyze(r, tmp_path, engine="native", compare=(), n=2, period_n=1, log=None)
+    assert s["task"] == "steer" and s["unit"] == "m"
+    assert s["turn"]["left_m"] == pytest.approx(s["distance"]) == pytest.approx(d[0])
+    assert s["turn"]["right_m"] == pytest.approx(d[1])
+    frag = np.asarray(next(iter(s["fragility"].values()))["distances"])
+    assert s["turn"]["retrials_left_m"] == pytest.approx(frag[0::2].mean())
+    assert (tmp_path / "turn_paths.png").stat().st_size > 10_000
