@@ -232,6 +232,11 @@ RESUME_FREE = ("checkpoint_every", "keep_checkpoints")
 
 TIMESTEP = 0.005  # the body's time step (assets/quadruped.xml); trials are counted in it
 
+_TURN = {"task": "turn", "trials": 2, "inputs": ("bias", "oscillator", "hip_pos", "knee_pos",
+                                                 "hip_vel", "knee_vel", "steer"),
+         "perturb_angle": 0.02, "perturb_velocity": 0.05, "mutation_scale": 0.4,
+         "mutation_rate": 0.4}
+
 PRESETS: dict[str, dict[str, Any]] = {
     # The paper as written: one unperturbed trial a genome, carried-forward elite scores.
     "paper": {},
@@ -248,15 +253,10 @@ PRESETS: dict[str, dict[str, Any]] = {
     "stand": {"task": "stand", "trial_seconds": 5.0},
     # Turning on command (the paper's future work): the minimal network with the "steer" input,
     # each genome tried once asked to turn left and once right, from perturbed poses as in walk.
-    "turn": {"task": "turn", "trials": 2, "inputs": ("bias", "oscillator", "hip_pos", "knee_pos",
-                                                     "hip_vel", "knee_vel", "steer"),
-             "perturb_angle": 0.02, "perturb_velocity": 0.05, "mutation_scale": 0.4,
-             "mutation_rate": 0.4},
-}
-# Walking while turning (beyond the paper): as turn, but each trial scores the walk's fitness
-# along a bearing 45 degrees to the commanded side of the start heading.
-PRESETS["steer"] = {**PRESETS["turn"], "task": "steer"}
-PRESETS |= {
+    "turn": _TURN,
+    # Walking while turning (beyond the paper): as turn, but each trial scores the walk's fitness
+    # along a bearing 45 degrees to the commanded side of the start heading.
+    "steer": {**_TURN, "task": "steer"},
     # A neural CPG (the paper's future work): no oscillator input; the minimal network's hidden
     # layers are recurrent and coupled between legs, and must make their own rhythm. Perturbed
     # poses and mutation as in walk.
