@@ -91,3 +91,20 @@ def test_steer_evolution_scores_along_the_bearing_and_analyzes(tmp_path):
     frag = np.asarray(next(iter(s["fragility"].values()))["distances"])
     assert s["turn"]["retrials_left_m"] == pytest.approx(frag[0::2].mean())
     assert (tmp_path / "turn_paths.png").stat().st_size > 10_000
+
+
+def test_saved_four_trial_steerer_walks_to_each_side():
+    """examples/steer4-cpu-seed0 (the steer preset with 4 trials a genome, seed 0, 60 generations
+    on a CPU) ends on the commanded side when asked left and when asked right, on the C engine,
+    unperturbed: a guard on the progress's sign and geometry that a saved result carries."""
+    from pathlib import Path
+
+    from mjx_quad import Result
+    r = Result.load(Path(__file__).parents[1] / "examples" / "steer4-cpu-seed0")
+    assert r.config.task == "steer" and r.config.trials == 4
+    left, right = (replay.replay(r.config, r.best_genome, engine="native",
+                                 perturb=replay.single_perturbation(steer=s)) for s in (1.0, -1.0))
+    # when saved: left ends at (0.64, +0.48) m, right at (0.84, -0.20) m; 0.79 and 0.73 m along
+    # the bearings (analysis/summary.json)
+    assert left.final_qpos[1] > 0.25 and right.final_qpos[1] < -0.1
+    assert left.distance > 0.6 and right.distance > 0.5, (left.distance, right.distance)
