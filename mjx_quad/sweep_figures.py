@@ -20,7 +20,8 @@ AXIS_LABELS = {"friction": "floor friction coefficient",
                "carpet_friction": "carpet friction coefficient (past Config.carpet_at)",
                "rough_height": "rough ground: largest bump height (m)",
                "max_joint_speed": "joint speed at output 1 (rad/s)",
-               "trial_seconds": "trial length (s)"}
+               "trial_seconds": "trial length (s)",
+               "bearing": "bearing to the commanded side (rad)"}
 
 
 def fitness_label(task: str, what: str) -> str:
@@ -28,8 +29,7 @@ def fitness_label(task: str, what: str) -> str:
     bearing, or the standing fraction."""
     unit = {"walk": "m², forward distance squared",
             "turn": "rad², turn as commanded squared",
-            "steer": "m², distance along the commanded bearing squared"}.get(
-                task, "0 folded, 1 standing")
+            "steer": "m², along the bearing squared"}.get(task, "0 folded, 1 standing")
     return f"{what} fitness ({unit})"
 
 
@@ -46,7 +46,7 @@ def final_fitness_figure(sr: SweepResult, path) -> Path:
     fig, axes = plt.subplots(1, 2, figsize=(10, 4))
     retrial = {"walk": "best walker, re-trial distance (m)",
                "turn": "best turner, re-trial turn as commanded (rad)",
-               "steer": "best steerer, re-trial distance along the bearing (m)"}.get(
+               "steer": "best steerer, re-trial along the bearing (m)"}.get(
         sr.base.task, "best stander, forward drift over re-trials (m)")
     for ax, key, label in ((axes[0], "fitness", fitness_label(sr.base.task, "final best")),
                            (axes[1], "retrial_distance", retrial)):

@@ -130,7 +130,7 @@ def test_shape_fields_become_separate_programs(four_runs):
 
 
 @pytest.mark.parametrize("name", ["friction", "pitch", "strength", "inputs", "standing", "carpet", "rough",
-                                  "head", "cpg", "legs", "coevolve-legs"])
+                                  "head", "cpg", "legs", "coevolve-legs", "steer"])
 def test_sweep_files_load(name):
     full = load_spec(ROOT / "sweeps" / f"{name}.toml")
     tiny = load_spec(ROOT / "sweeps" / f"{name}.toml", tiny=True)
