@@ -186,9 +186,11 @@ def analyze(result, out_dir: str | os.PathLike, engine: str = "native",
         said = (f"asked left it turned {np.degrees(traj.turn):+.0f} deg, asked right "
                 f"{np.degrees(right.turn):+.0f} deg")
         if cfg.task == "steer":
-            turns.update(left_m=traj.distance, right_m=right.distance)
-            said += (f"; along the bearings {traj.distance:+.2f} m left, "
-                     f"{right.distance:+.2f} m right")
+            turns.update(left_m=traj.distance, right_m=right.distance,
+                         left_facing=traj.mean_facing, right_facing=right.mean_facing)
+            said += (f"; progress {traj.distance:+.2f} m left, {right.distance:+.2f} m right "
+                     f"(mean facing {traj.mean_facing:.2f}, {right.mean_facing:.2f}"
+                     f"{'' if cfg.facing else ', not counted'})")
         say(said)
     plots.footfall(traj, out / "footfall.png")
     plots.neural_traces(traj, cfg, out / "neural_traces.png")

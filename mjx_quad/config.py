@@ -61,6 +61,8 @@ class Config:
                                          # left, -1 right; alternate trials) (future work)
     bearing: float = 0.7853981633974483  # rad, task "steer": walk towards this angle left or
                                          # right of the start heading (pi/4)
+    facing: bool = False                 # task "steer": scale the progress by how squarely the
+                                         # torso faced the bearing, on average (rollout)
     trial_seconds: float = 10.0
     trials: int = 1                      # perturbed trials a genome; fitness is their mean
     perturb_angle: float = 0.0           # std of initial joint-angle noise (rad)
@@ -255,8 +257,9 @@ PRESETS: dict[str, dict[str, Any]] = {
     # each genome tried once asked to turn left and once right, from perturbed poses as in walk.
     "turn": _TURN,
     # Walking while turning (beyond the paper): as turn, but each trial scores the walk's fitness
-    # along a bearing 45 degrees to the commanded side of the start heading.
-    "steer": {**_TURN, "task": "steer"},
+    # along a bearing 45 degrees to the commanded side of the start heading, scaled by how
+    # squarely the torso faced it (without `facing`, evolution found walking backwards pays).
+    "steer": {**_TURN, "task": "steer", "facing": True},
     # A neural CPG (the paper's future work): no oscillator input; the minimal network's hidden
     # layers are recurrent and coupled between legs, and must make their own rhythm. Perturbed
     # poses and mutation as in walk.
@@ -378,6 +381,8 @@ def _validate(c: Config) -> None:
     if not (isinstance(c.bearing, (int, float)) and not isinstance(c.bearing, bool)
             and 0 < c.bearing < math.pi):
         _fail("bearing", c.bearing, "an angle in (0, pi) rad, left or right of the start heading")
+    if not isinstance(c.facing, bool):
+        _fail("facing", c.facing, "True or False")
     if c.impl not in IMPLS:
         _fail("impl", c.impl, f"one of {IMPLS}")
     if c.line_search is not None and c.line_search not in LINE_SEARCHES:

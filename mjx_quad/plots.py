@@ -286,7 +286,8 @@ def turn_paths(trajs: dict, path=None):
         xy = np.concatenate([t.torso_pos[:, :2], t.final_qpos[None, :2]])
         label = f"{name}: turned {np.degrees(t.turn):+.0f} deg"
         if t.bearing is not None:
-            label += f", {t.distance:+.2f} m along the bearing"
+            label += (f", progress {t.distance:+.2f} m, facing {t.mean_facing:.2f}"
+                      if t.facing else f", {t.distance:+.2f} m along the bearing")
             reach = max(1.0, float(np.abs(xy).max()))
             b = t.steer * t.bearing
             ax.plot([0, reach * np.cos(b)], [0, reach * np.sin(b)], ":", color=color, lw=1)

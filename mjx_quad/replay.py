@@ -58,6 +58,7 @@ class Trajectory:
                                        # (mjx_quad.terrain), None on the flat floor
     steer: float | None = None   # the command of a steered trial (+1 left, -1 right)
     bearing: float | None = None   # rad, a steer-task trial's: progress is along it, not turned
+    facing: bool = False    # a steer trial's progress is scaled by the mean facing (`Config.facing`)
 
     @property
     def torso_pos(self) -> np.ndarray:
@@ -101,10 +102,17 @@ class Trajectory:
             return 0.0
         dx, dy = self.final_qpos[:2] - self.qpos[0, :2]
         if self.bearing is not None:
-            return float(rollout.along_bearing(self.bearing, dx, dy, self.steer))
+            along = float(rollout.along_bearing(self.bearing, dx, dy, self.steer))
+            return along * self.mean_facing if self.facing else along
         if self.steer is not None:
             return self.steer * self.turn
         return float(dx)
+
+    @property
+    def mean_facing(self) -> float:
+        """A steer trial's mean facing towards its bearing over the steps (`rollout.facing`,
+        after each step, as the rollout counts it)."""
+        return float(np.mean(rollout.facing(self.heading[1:], self.steer, self.bearing, np)))
 
     @property
     def unit(self) -> str:
@@ -167,10 +175,12 @@ def replay(cfg, genome, engine: str = "native", perturb: rollout.Perturbation | 
         rec = jax.device_get(_mjx_fn(cfg, True)(phys, jnp.asarray(genome), pert))
     rec = {k: np.asarray(v)[0] for k, v in rec.items()}
     ground = (_ground(pert.terrain[0], phys.rough_height) if cfg.terrain == "rough" else None)
-    rec.pop("turn")   # Trajectory.turn has it from the record
+    rec.pop("turn")   # Trajectory.turn and .mean_facing have them from the record
+    rec.pop("facing")
     steer = float(pert.steer[0]) if cfg.steered else None
     return Trajectory(engine=engine, time=np.arange(cfg.steps) * TIMESTEP, ground=ground,
                       steer=steer, bearing=cfg.bearing if cfg.task == "steer" else None,
+                      facing=cfg.task == "steer" and cfg.facing,
                       contacts=rec.pop("contacts").astype(bool),
                       shin_contacts=rec.pop("shin_contacts").astype(bool),
                       peak_speed_sq=float(rec.pop("peak_speed_sq")), **rec)
@@ -198,8 +208,11 @@ def distances(cfg, genome, pert: rollout.Perturbation, engine: str = "native",
         return np.where(bad, 0.0, pert.steer * rec["turn"]), bad
     x0, y0 = np.float32(body.start_pose(cfg.task, cfg.leg_scale)[0][:2])
     if cfg.task == "steer":
-        return np.where(bad, 0.0, rollout.along_bearing(cfg.bearing, q[:, 0] - x0, q[:, 1] - y0,
-                                                        np.asarray(pert.steer))), bad
+        along = rollout.along_bearing(cfg.bearing, q[:, 0] - x0, q[:, 1] - y0,
+                                      np.asarray(pert.steer))
+        if cfg.facing:
+            along = along * rec["facing"] / cfg.steps
+        return np.where(bad, 0.0, along), bad
     return np.where(bad, 0.0, q[:, 0] - x0), bad
 
 
@@ -314,8 +327,9 @@ def _native(cfg, genomes: np.ndarray, pert: rollout.Perturbation, phys: body.Phy
     peak = np.zeros(len(datas))
     steer = jnp.asarray(pert.steer, jnp.float32)
     turning = cfg.task == "turn"   # only a turn trial's heading is followed, step by step
+    faced = cfg.task == "steer" and cfg.facing   # and a facing steer trial's facing
     yaw = rollout.heading(np.stack([d.qpos[3:7] for d in datas]), np) if turning else None
-    turn = np.zeros(len(datas))
+    turn, face = np.zeros(len(datas)), np.zeros(len(datas))
     y0 = policy.initial_state(cfg)
     y = None if y0 is None else jnp.broadcast_to(y0, (len(datas), *y0.shape))
     for i in range(cfg.steps):
@@ -330,9 +344,12 @@ def _native(cfg, genomes: np.ndarray, pert: rollout.Perturbation, phys: body.Phy
             if cfg.carpet_at is not None:
                 body.on_carpet_native(m, d, carpet_geoms, cfg.carpet_at, *mus[j])
             mujoco.mj_step(m, d)
-        if turning:
+        if turning or faced:
             new = rollout.heading(np.stack([d.qpos[3:7] for d in datas]), np)
-            turn, yaw = turn + rollout.heading_step(yaw, new, np), new
+            if turning:
+                turn, yaw = turn + rollout.heading_step(yaw, new, np), new
+            else:
+                face = face + rollout.facing(new, np.asarray(pert.steer), cfg.bearing, np)
         if record:
             # geom_xpos after mj_step are the kinematics of the state before it
             touch = [_touching(legs, d.geom_xpos, d.geom_xmat[:, 2::3], np, h)
@@ -343,7 +360,8 @@ def _native(cfg, genomes: np.ndarray, pert: rollout.Perturbation, phys: body.Phy
                 rec[n].append(v)
     final_qvel = np.stack([d.qvel.copy() for d in datas])
     final = {"final_qpos": np.stack([d.qpos.copy() for d in datas]), "final_qvel": final_qvel,
-             "peak_speed_sq": np.maximum(peak, rollout.torso_speed_sq(final_qvel)), "turn": turn}
+             "peak_speed_sq": np.maximum(peak, rollout.torso_speed_sq(final_qvel)), "turn": turn,
+             "facing": face}
     if not record:
         return final
     return {**{n: np.stack(v, axis=1) for n, v in rec.items()}, **final}
@@ -364,14 +382,16 @@ def _mjx_trial(cfg, mx, phys, legs, record, d0, genome, pert_qpos, pert_qvel, fr
     grav = body.gravity(phys.pitch)
 
     def step(carry, i):
-        d, peak, yaw, turn, y = carry
+        d, peak, yaw, turn, face, y = carry
         u, osc, x, out, y = _policy_record(cfg, genome, i, d.qpos, d.qvel, grav, phys.friction,
                                            phys.strength, steer, y)
         d2 = rollout.physics_step(cfg, m, d, u, rollout.carpet_mu(phys, friction_scale))
         if cfg.task == "turn":   # only a turn trial's heading is followed
             new = rollout.heading(d2.qpos[3:7])
             yaw, turn = new, turn + rollout.heading_step(yaw, new)
-        carry = (d2, jnp.maximum(peak, rollout.torso_speed_sq(d2.qvel)), yaw, turn, y)
+        elif cfg.task == "steer" and cfg.facing:   # and a facing steer trial's facing
+            face = face + rollout.facing(rollout.heading(d2.qpos[3:7]), steer, cfg.bearing)
+        carry = (d2, jnp.maximum(peak, rollout.torso_speed_sq(d2.qvel)), yaw, turn, face, y)
         if not record:
             return carry, None
         # d2's kinematics are those of the state d
@@ -380,10 +400,10 @@ def _mjx_trial(cfg, mx, phys, legs, record, d0, genome, pert_qpos, pert_qvel, fr
                        "contacts": foot, "shin_contacts": shin}
 
     start = (d, rollout.torso_speed_sq(d.qvel), rollout.heading(d.qpos[3:7]), jnp.float32(0),
-             policy.initial_state(cfg))
-    (d, peak, _, turn, _), rec = jax.lax.scan(step, start, jnp.arange(cfg.steps))
+             jnp.float32(0), policy.initial_state(cfg))
+    (d, peak, _, turn, face, _), rec = jax.lax.scan(step, start, jnp.arange(cfg.steps))
     return {**(rec or {}), "final_qpos": d.qpos, "final_qvel": d.qvel, "peak_speed_sq": peak,
-            "turn": turn}
+            "turn": turn, "facing": face}
 
 
 def _mjx_fn(cfg, record: bool):
@@ -420,4 +440,4 @@ def _mjx_final(cfg, genomes: np.ndarray, pert: rollout.Perturbation, phys) -> di
         p = jax.tree.map(lambda x: np.asarray(x)[idx], pert)
         outs.append(jax.device_get(run(phys, jnp.asarray(genomes[idx]), p)))
     return {f: np.concatenate([o[f] for o in outs])[:k]
-            for f in ("final_qpos", "final_qvel", "peak_speed_sq", "turn")}
+            for f in ("final_qpos", "final_qvel", "peak_speed_sq", "turn", "facing")}

@@ -10,6 +10,9 @@ for turning the other way: the walk fitness with heading in place of x.
 Fitness, walking while turning (task "steer"): the same commands; progress is the torso's
 displacement along the bearing `Config.bearing` to the commanded side of the start heading, and
 fitness is the walk's on it. The legs swing fore and aft only, so the robot must turn to gain.
+With `Config.facing` the progress is scaled by the torso's mean facing (`facing`) over the
+steps, so that reaching the bearing backwards or sideways, with the torso turned away, does not
+pay.
 Fitness, standing: the torso's mean height over the second half of the trial, as a fraction of
 the way from folded (0) to standing straight (1), clipped to [0, 1.5]. It rewards getting up and
 staying up; starting folded, doing nothing scores 0.
@@ -60,7 +63,8 @@ class Outcome:
 
     distance: jax.Array   # the task's progress, 0 if unstable: forward x displacement of the torso
                           # (m; walk, stand), its heading change in the commanded direction
-                          # (rad; turn), its displacement along the commanded bearing (m; steer)
+                          # (rad; turn), its displacement along the commanded bearing (m; steer;
+                          # with `facing`, times the mean facing)
     fitness: jax.Array
     unstable: jax.Array   # bool
 
@@ -114,6 +118,12 @@ def heading(quat, xp=jnp):
 def heading_step(before, after, xp=jnp):
     """The heading change from yaw `before` to `after`, taken as the one under half a turn."""
     return xp.mod(after - before + xp.pi, 2 * xp.pi) - xp.pi
+
+
+def facing(yaw, steer, bearing: float, xp=jnp):
+    """How squarely a torso of heading `yaw` faces the bearing to the side `steer` commands:
+    the cosine of the angle between them, 0 when it is 90 degrees or more."""
+    return xp.maximum(xp.cos(yaw - steer * bearing), 0.0)
 
 
 def along_bearing(bearing: float, dx, dy, steer):
@@ -287,10 +297,12 @@ def _trial(cfg, mx, phys, d0, genome, pert_qpos, pert_qvel, friction_scale, terr
     steps = cfg.steps
     half = steps // 2
     turn = cfg.task == "turn"
+    faced = cfg.task == "steer" and cfg.facing
     steer = steer if cfg.steered else 0.0
 
     def step(carry, i):
-        # acc: heights of the second half, or (turn) heading steps; y: the CTRNN's state or None
+        # acc: heights of the second half, (turn) heading steps or (steer, facing) the facings;
+        # y: the CTRNN's state or None
         d, acc, peak, yaw, y = carry
         u, y = policy.control(cfg, ctrl, i * TIMESTEP, d.qpos, d.qvel, grav, phys.friction,
                               phys.strength, steer, y)
@@ -298,6 +310,8 @@ def _trial(cfg, mx, phys, d0, genome, pert_qpos, pert_qvel, friction_scale, terr
         if turn:
             new = heading(d.qpos[3:7])
             acc, yaw = acc + heading_step(yaw, new), new
+        elif faced:
+            acc = acc + facing(heading(d.qpos[3:7]), steer, cfg.bearing)
         else:
             acc = acc + jnp.where(i >= half, d.qpos[2], 0.0)
         return (d, acc, jnp.maximum(peak, torso_speed_sq(d.qvel)), yaw, y), None
@@ -312,6 +326,8 @@ def _trial(cfg, mx, phys, d0, genome, pert_qpos, pert_qvel, friction_scale, terr
         progress = steer * acc
     elif cfg.task == "steer":
         progress = along_bearing(cfg.bearing, q[0] - x0, q[1] - y0, steer)
+        if faced:
+            progress = progress * (acc / steps)
     else:
         progress = q[0] - x0
     distance = jnp.where(unstable, 0.0, progress)

@@ -43,6 +43,18 @@ def test_progress_is_the_displacement_along_the_commanded_bearing():
     assert rollout.along_bearing(b, 2 * math.cos(b), -2 * math.sin(b), -1.0) == pytest.approx(2)
 
 
+def test_facing_is_the_cosine_to_the_commanded_bearing_cut_at_zero():
+    b = 0.6
+    yaw = np.array([b, -b, b + math.pi / 2, b + math.pi, b - 0.3])
+    np.testing.assert_allclose(rollout.facing(yaw, 1.0, b, np), [1, math.cos(2 * b), 0, 0,
+                                                                 math.cos(0.3)], atol=1e-12)
+    np.testing.assert_allclose(rollout.facing(-yaw, -1.0, b, np),
+                               rollout.facing(yaw, 1.0, b, np))     # mirrored
+    assert preset("steer").facing and not Config().facing
+    with pytest.raises(ConfigError, match="facing"):
+        dataclasses.replace(STEER, facing=1)
+
+
 def _deaf_genome(seed: int) -> np.ndarray:
     """A random genome of STEER that moves, with the steer input's weights at zero."""
     g = np.random.default_rng(seed).normal(0, 1.0, STEER.genome_size).astype(np.float32)
@@ -75,19 +87,26 @@ def test_a_deaf_genome_scores_one_path_along_both_bearings():
 
 
 def test_steer_evolution_scores_along_the_bearing_and_analyzes(tmp_path):
-    """evolve's recorded best distance is its best genome's mean progress over a left and a
-    right trial, which the C engine replays (to this short trial's engine difference); the
-    analysis reports each side's distance along its bearing and draws the paths."""
-    r = evolution.evolve(STEER, progress=None)
-    assert r.history["best_distance"].shape == (STEER.generations,)
-    d, _ = replay.distances(STEER, r.best_genome, jax.device_get(rollout.no_perturbation(2)),
-                            engine="native")
+    """With `facing`, evolve's best fitness is its best genome's mean squared progress over a
+    left and a right trial (displacement along the bearing times the mean facing), which the
+    MJX replay gives to rounding and the C engine to this short trial's engine difference; the
+    analysis reports each side's progress and facing and draws the paths."""
+    cfg = dataclasses.replace(STEER, facing=True)
+    r = evolution.evolve(cfg, progress=None)
+    assert r.history["best_distance"].shape == (cfg.generations,)
+    unperturbed = jax.device_get(rollout.no_perturbation(2))
+    d_mjx, _ = replay.distances(cfg, r.best_genome, unperturbed, engine="mjx")
+    assert r.best_fitness == pytest.approx(float(np.mean(np.maximum(d_mjx, 0) ** 2)), rel=1e-3)
+    d, _ = replay.distances(cfg, r.best_genome, unperturbed, engine="native")
     assert r.best_fitness == pytest.approx(float(np.mean(np.maximum(d, 0) ** 2)), rel=0.1)
-    assert r.history["best_distance"][-1] == pytest.approx(float(d.mean()), rel=0.05)
+    unfaced, _ = replay.distances(STEER, r.best_genome, unperturbed, engine="native")
+    assert np.all(np.abs(d) < np.abs(unfaced))          # the facing, under 1, scales it down
     s = analysis.analyze(r, tmp_path, engine="native", compare=(), n=2, period_n=1, log=None)
     assert s["task"] == "steer" and s["unit"] == "m"
-    assert s["turn"]["left_m"] == pytest.approx(s["distance"]) == pytest.approx(d[0])
-    assert s["turn"]["right_m"] == pytest.approx(d[1])
+    assert s["turn"]["left_m"] == pytest.approx(s["distance"]) == pytest.approx(d[0], rel=1e-6)
+    assert s["turn"]["right_m"] == pytest.approx(d[1], rel=1e-6)
+    assert 0 < s["turn"]["left_facing"] < 1 and s["turn"]["left_m"] == pytest.approx(
+        unfaced[0] * s["turn"]["left_facing"], rel=1e-6)
     frag = np.asarray(next(iter(s["fragility"].values()))["distances"])
     assert s["turn"]["retrials_left_m"] == pytest.approx(frag[0::2].mean())
     assert (tmp_path / "turn_paths.png").stat().st_size > 10_000
