@@ -112,18 +112,21 @@ def test_steer_evolution_scores_along_the_bearing_and_analyzes(tmp_path):
     assert (tmp_path / "turn_paths.png").stat().st_size > 10_000
 
 
-def test_saved_four_trial_steerer_walks_to_each_side():
-    """examples/steer4-cpu-seed0 (the steer preset with 4 trials a genome, seed 0, 60 generations
-    on a CPU) ends on the commanded side when asked left and when asked right, on the C engine,
-    unperturbed: a guard on the progress's sign and geometry that a saved result carries."""
+def test_saved_steerer_turns_and_walks_each_way():
+    """examples/steer-cpu-seed0 (the steer preset, facing on, with 4 trials a genome, seed 0,
+    60 generations on a CPU) turns as asked and walks on along each bearing on the C engine,
+    unperturbed: a guard on the progress's sign, geometry and facing that a saved result
+    carries."""
     from pathlib import Path
 
     from mjx_quad import Result
-    r = Result.load(Path(__file__).parents[1] / "examples" / "steer4-cpu-seed0")
-    assert r.config.task == "steer" and r.config.trials == 4
+    r = Result.load(Path(__file__).parents[1] / "examples" / "steer-cpu-seed0")
+    assert r.config.task == "steer" and r.config.trials == 4 and r.config.facing
     left, right = (replay.replay(r.config, r.best_genome, engine="native",
                                  perturb=replay.single_perturbation(steer=s)) for s in (1.0, -1.0))
-    # when saved: left ends at (0.64, +0.48) m, right at (0.84, -0.20) m; 0.79 and 0.73 m along
-    # the bearings (analysis/summary.json)
-    assert left.final_qpos[1] > 0.25 and right.final_qpos[1] < -0.1
-    assert left.distance > 0.6 and right.distance > 0.5, (left.distance, right.distance)
+    # when saved: turned +67 and -62 deg, ended at (0.82, +0.76) and (0.96, -0.90) m, progress
+    # 0.99 and 1.23 m, mean facing 0.89 and 0.93 (analysis/summary.json)
+    assert left.turn > 0.8 and right.turn < -0.8, (left.turn, right.turn)
+    assert left.final_qpos[1] > 0.4 and right.final_qpos[1] < -0.4
+    assert left.distance > 0.7 and right.distance > 0.7, (left.distance, right.distance)
+    assert min(left.mean_facing, right.mean_facing) > 0.7
