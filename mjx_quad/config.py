@@ -383,6 +383,13 @@ def _validate(c: Config) -> None:
         _fail("bearing", c.bearing, "an angle in (0, pi) rad, left or right of the start heading")
     if not isinstance(c.facing, bool):
         _fail("facing", c.facing, "True or False")
+    if c.task != "steer":   # refused, not silently unused
+        if c.bearing != Config.bearing:
+            _fail("bearing", c.bearing, f"the default with task={c.task!r} (the bearing is the "
+                  "steer task's)")
+        if c.facing:
+            _fail("facing", c.facing, f"False with task={c.task!r} (the facing is the steer "
+                  "task's)")
     if c.impl not in IMPLS:
         _fail("impl", c.impl, f"one of {IMPLS}")
     if c.line_search is not None and c.line_search not in LINE_SEARCHES:

@@ -120,6 +120,11 @@ INVALID = {
     "tau_bounds": st.one_of(st.tuples(st.floats(-1, 0.0099), st.floats(2.0, 3.0)),
                             st.tuples(st.floats(2.1, 3.0), st.floats(0.02, 2.0))),
     "task": _text_not_in(("walk", "stand")),
+    # out of (0, pi), or (the default task being walk) any bearing but the default, or facing on
+    "bearing": st.one_of(st.floats(-10, 0.0), st.floats(math.pi, 10), st.just(math.nan),
+                         st.booleans(), st.text(max_size=3),
+                         st.floats(0.01, 3.1).filter(lambda v: v != math.pi / 4)),
+    "facing": st.one_of(st.just(True), st.integers(0, 1), st.text(max_size=3), st.none()),
     "symmetry": _text_not_in(("two_networks", "single", "shared_outputs")),
     "impl": _text_not_in(("jax", "warp")),
     "line_search": _text_not_in(("zoom", "exact")),

@@ -5,10 +5,11 @@ import dataclasses
 import math
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from mjx_quad import Config, ConfigError, analysis, evolution, policy, replay, rollout
+from mjx_quad import Config, ConfigError, analysis, body, evolution, policy, replay, rollout
 from mjx_quad.config import preset
 
 STEER_INPUTS = ("bias", "oscillator", "hip_pos", "knee_pos", "hip_vel", "knee_vel", "steer")
@@ -86,37 +87,39 @@ def test_a_deaf_genome_scores_one_path_along_both_bearings():
     assert not bad.any()
 
 
-def test_steer_evolution_scores_along_the_bearing_and_analyzes(tmp_path):
-    """With `facing`, evolve's best fitness is its best genome's mean squared progress over a
-    left and a right trial (displacement along the bearing times the mean facing), which the
-    MJX replay gives to rounding and the C engine to this short trial's engine difference; the
-    analysis reports each side's progress and facing and draws the paths."""
+@pytest.fixture(scope="module")
+def scored():
+    """Genomes (a deaf one, one that hears the command) and their outcomes (2, 2) from evolve's
+    own scoring program for STEER with `facing`, each asked left, then right."""
     cfg = dataclasses.replace(STEER, facing=True)
-    r = evolution.evolve(cfg, progress=None)
-    assert r.history["best_distance"].shape == (cfg.generations,)
+    g = np.stack([_deaf_genome(3), np.random.default_rng(1).normal(0, 1, cfg.genome_size)])
+    g = g.astype(np.float32)
+    g[1, cfg.num_weights:] = (0.4, 0.5, 0.0)
+    _, out = evolution._cached_score(cfg)(body.physics_from_config(cfg), jnp.asarray(g),
+                                          jax.random.PRNGKey(0))
+    return cfg, g, jax.device_get(out)
+
+
+def test_facing_progress_is_scored_as_the_c_engine_measures_it(scored):
+    """evolve's scoring program and the C engine give the same progress (displacement along
+    the bearing times the mean facing) over this short trial, for each command; the facing
+    scales it down; fitness is its square, zero when negative."""
+    cfg, genomes, out = scored
     unperturbed = jax.device_get(rollout.no_perturbation(2))
-    d_mjx, _ = replay.distances(cfg, r.best_genome, unperturbed, engine="mjx")
-    assert r.best_fitness == pytest.approx(float(np.mean(np.maximum(d_mjx, 0) ** 2)), rel=1e-3)
-    d, _ = replay.distances(cfg, r.best_genome, unperturbed, engine="native")
-    assert r.best_fitness == pytest.approx(float(np.mean(np.maximum(d, 0) ** 2)), rel=0.1)
-    unfaced, _ = replay.distances(STEER, r.best_genome, unperturbed, engine="native")
-    assert np.all(np.abs(d) < np.abs(unfaced))          # the facing, under 1, scales it down
-    s = analysis.analyze(r, tmp_path, engine="native", compare=(), n=2, period_n=1, log=None)
-    assert s["task"] == "steer" and s["unit"] == "m"
-    assert s["turn"]["left_m"] == pytest.approx(s["distance"]) == pytest.approx(d[0], rel=1e-6)
-    assert s["turn"]["right_m"] == pytest.approx(d[1], rel=1e-6)
-    assert 0 < s["turn"]["left_facing"] < 1 and s["turn"]["left_m"] == pytest.approx(
-        unfaced[0] * s["turn"]["left_facing"], rel=1e-6)
-    frag = np.asarray(next(iter(s["fragility"].values()))["distances"])
-    assert s["turn"]["retrials_left_m"] == pytest.approx(frag[0::2].mean())
-    assert (tmp_path / "turn_paths.png").stat().st_size > 10_000
+    for g, d_scored in zip(genomes, np.asarray(out.distance)):
+        d, bad = replay.distances(cfg, g, unperturbed, engine="native")
+        np.testing.assert_allclose(d, d_scored, atol=2e-3)
+        unfaced, _ = replay.distances(STEER, g, unperturbed, engine="native")
+        assert np.all(np.abs(d) < np.abs(unfaced)) and not bad.any()
+    np.testing.assert_allclose(out.fitness, np.maximum(out.distance, 0) ** 2, rtol=1e-6)
+    assert not np.asarray(out.unstable).any() and np.abs(out.distance).max() > 1e-3
 
 
-def test_saved_steerer_turns_and_walks_each_way():
-    """examples/steer-cpu-seed0 (the steer preset, facing on, with 4 trials a genome, seed 0,
-    60 generations on a CPU) turns as asked and walks on along each bearing on the C engine,
-    unperturbed: a guard on the progress's sign, geometry and facing that a saved result
-    carries."""
+def test_saved_steerer_turns_walks_each_way_and_analyzes(tmp_path):
+    """examples/steer-cpu-seed0 (the steer preset, facing on, 4 trials a genome, seed 0, 60
+    generations on a CPU) turns as asked and walks on along each bearing on the C engine,
+    unperturbed; the analysis (of its first 2 s, to be quick) reports each side's progress as
+    its displacement along the bearing times its mean facing, and draws the paths."""
     from pathlib import Path
 
     from mjx_quad import Result
@@ -128,5 +131,17 @@ def test_saved_steerer_turns_and_walks_each_way():
     # 0.99 and 1.23 m, mean facing 0.89 and 0.93 (analysis/summary.json)
     assert left.turn > 0.8 and right.turn < -0.8, (left.turn, right.turn)
     assert left.final_qpos[1] > 0.4 and right.final_qpos[1] < -0.4
-    assert left.distance > 0.7 and right.distance > 0.7, (left.distance, right.distance)
+    assert min(left.distance, right.distance) > 0.7, (left.distance, right.distance)
     assert min(left.mean_facing, right.mean_facing) > 0.7
+    short = dataclasses.replace(r, config=dataclasses.replace(r.config, trial_seconds=2.0))
+    s = analysis.analyze(short, tmp_path, engine="native", compare=(), n=2, period_n=1, log=None)
+    t = s["turn"]
+    assert s["task"] == "steer" and s["unit"] == "m" and s["distance"] == t["left_m"]
+    for side, sign in (("left", 1.0), ("right", -1.0)):
+        x, y = t[f"{side}_xy_m"]
+        along = rollout.along_bearing(r.config.bearing, x, y, sign)
+        assert 0 < t[f"{side}_facing"] <= 1
+        assert t[f"{side}_m"] == pytest.approx(along * t[f"{side}_facing"], rel=1e-5)
+    frag = np.asarray(next(iter(s["fragility"].values()))["distances"])
+    assert t["retrials_left_m"] == pytest.approx(frag[0::2].mean())
+    assert (tmp_path / "turn_paths.png").stat().st_size > 10_000
