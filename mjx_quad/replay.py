@@ -97,7 +97,7 @@ class Trajectory:
     def distance(self) -> float:
         """The task's progress, 0 if unstable (as in `rollout`): forward x displacement (m), in
         a turn trial the heading change in the commanded direction (rad), in a steer trial the
-        displacement along the commanded bearing (m)."""
+        displacement along the commanded bearing (m; with `facing`, times `mean_facing`)."""
         if self.unstable:
             return 0.0
         dx, dy = self.final_qpos[:2] - self.qpos[0, :2]
@@ -191,7 +191,8 @@ def distances(cfg, genome, pert: rollout.Perturbation, engine: str = "native",
     """Distance (K,) and unstable flag (K,) of `genome` on K trials perturbed by `pert`
     (fields with a leading (K,) axis, as from `rollout.sample_perturbation`). The distance is
     the task's progress, as `rollout.Outcome.distance`: in a turn task, radians turned as
-    commanded; in a steer task, metres along the commanded bearing."""
+    commanded; in a steer task, metres along the commanded bearing (times the mean facing, with
+    `Config.facing`)."""
     check_engine(engine)
     cfg, genome = morphology.fixed(cfg, _check_genome(cfg, genome))
     phys = body.physics_from_config(cfg) if physics is None else physics
