@@ -30,6 +30,7 @@ LINE_SEARCHES = ("zoom", "exact")
 CARPET_FRICTION = 0.6       # Config.carpet_friction's default
 TERRAINS = ("flat", "rough")
 ROUGH_HEIGHT = 0.02         # Config.rough_height's default (m)
+BEARING = math.pi / 4       # Config.bearing's default (rad)
 HEAD_MAX = 5.0              # kg, twice the whole robot's 2.35 kg: a bound on head_mass
 LEG_SCALE_RANGE = (0.5, 2.0)   # leg_scale's bounds: limbs of 0.09 to 0.36 m (the asset's 0.18)
 ROUGH_MAX = 0.1             # its largest value: the height field's elevation scale (terrain.py)
@@ -59,7 +60,7 @@ class Config:
     task: str = "walk"                   # "walk", "stand", "turn" or "steer": turn, or walk
                                          # towards `bearing`, as the trial's command asks (+1
                                          # left, -1 right; alternate trials) (future work)
-    bearing: float = 0.7853981633974483  # rad, task "steer": walk towards this angle left or
+    bearing: float = BEARING             # rad, task "steer": walk towards this angle left or
                                          # right of the start heading (pi/4)
     facing: bool = False                 # task "steer": scale the progress by how squarely the
                                          # torso faced the bearing, on average (rollout)
@@ -227,7 +228,8 @@ ADDED_FIELDS = {"impl": "jax", "unroll_solver": None, "line_search": "zoom", "fu
                 "static_sums": False, "carpet_at": None, "carpet_friction": CARPET_FRICTION,
                 "terrain": "flat", "rough_height": ROUGH_HEIGHT, "head_mass": None,
                 "leg_scale": None, "rhythm": "square", "init_tau": INIT_TAU,
-                "tau_bounds": TAU_BOUNDS, "leg_choices": None}
+                "tau_bounds": TAU_BOUNDS, "leg_choices": None, "bearing": BEARING,
+                "facing": False}
 
 # Fields that do not change what a run computes: a resumed run may set them differently.
 RESUME_FREE = ("checkpoint_every", "keep_checkpoints")
@@ -378,13 +380,12 @@ def _validate(c: Config) -> None:
     if c.task in STEERED and c.trials % 2:
         _fail("trials", c.trials, f"an even number with task={c.task!r} (each genome is tried "
               "on as many left as right commands)")
-    if not (isinstance(c.bearing, (int, float)) and not isinstance(c.bearing, bool)
-            and 0 < c.bearing < math.pi):
+    if not (_is_num(c.bearing) and 0 < c.bearing < math.pi):
         _fail("bearing", c.bearing, "an angle in (0, pi) rad, left or right of the start heading")
     if not isinstance(c.facing, bool):
         _fail("facing", c.facing, "True or False")
     if c.task != "steer":   # refused, not silently unused
-        if c.bearing != Config.bearing:
+        if c.bearing != BEARING:
             _fail("bearing", c.bearing, f"the default with task={c.task!r} (the bearing is the "
                   "steer task's)")
         if c.facing:
