@@ -203,12 +203,12 @@ def analyze(result, out_dir: str | os.PathLike, engine: str = "native",
                                   for k, v in frag.items()))
     if turns is not None:   # the first group's re-trials alternate the commands, left first
         d = np.asarray(next(iter(frag.values()))["distances"])
-        u = unit   # rad turned, or m along the bearing
-        turns.update({f"retrials_left_{u}": float(d[0::2].mean()),
-                      f"retrials_right_{u}": float(d[1::2].mean())})
+        turns.update({f"retrials_left_{unit}": float(d[0::2].mean()),   # rad, or m (steer)
+                      f"retrials_right_{unit}": float(d[1::2].mean())})
         what = "turned as asked" if cfg.task == "turn" else "along the bearing asked"
-        say(f"re-trials {what}: left {turns[f'retrials_left_{u}']:+.2f} {u}, right "
-            f"{turns[f'retrials_right_{u}']:+.2f} {u} (means of {len(d[0::2])} and {len(d[1::2])})")
+        say(f"re-trials {what}: left {turns[f'retrials_left_{unit}']:+.2f} {unit}, right "
+            f"{turns[f'retrials_right_{unit}']:+.2f} {unit} (means of {len(d[0::2])} and "
+            f"{len(d[1::2])})")
     periods = period_experiment(cfg, genome, engine=engine, n=period_n)
     genes = RHYTHM_GENES[cfg.rhythm]
     plots.period_experiment(PERIOD_FACTORS, periods, out / "period_experiment.png", unit=unit,

@@ -329,6 +329,7 @@ def _native(cfg, genomes: np.ndarray, pert: rollout.Perturbation, phys: body.Phy
     steer = jnp.asarray(pert.steer, jnp.float32)
     turning = cfg.task == "turn"   # only a turn trial's heading is followed, step by step
     faced = cfg.task == "steer" and cfg.facing   # and a facing steer trial's facing
+    commands = np.asarray(pert.steer)
     yaw = rollout.heading(np.stack([d.qpos[3:7] for d in datas]), np) if turning else None
     turn, face = np.zeros(len(datas)), np.zeros(len(datas))
     y0 = policy.initial_state(cfg)
@@ -350,7 +351,7 @@ def _native(cfg, genomes: np.ndarray, pert: rollout.Perturbation, phys: body.Phy
             if turning:
                 turn, yaw = turn + rollout.heading_step(yaw, new, np), new
             else:
-                face = face + rollout.facing(new, np.asarray(pert.steer), cfg.bearing, np)
+                face = face + rollout.facing(new, commands, cfg.bearing, np)
         if record:
             # geom_xpos after mj_step are the kinematics of the state before it
             touch = [_touching(legs, d.geom_xpos, d.geom_xmat[:, 2::3], np, h)
