@@ -153,6 +153,27 @@ def test_a_config_saved_before_its_newer_fields_loads_as_it_ran():
     assert Config.from_dict(CK.to_dict()) == CK        # a current one loads as saved
 
 
+# Config's fields when checkpoints were first written (commit 7005d35): every field since is in
+# ADDED_FIELDS, or a checkpoint written before it would not resume.
+FIRST_CHECKPOINT_FIELDS = (
+    "population", "elite_fraction", "generations", "seed", "mutation_rate", "mutation_scale",
+    "init_weight_scale", "init_output_scale", "init_period", "period_bounds", "task",
+    "trial_seconds", "trials", "perturb_angle", "perturb_velocity", "perturb_friction",
+    "retrials", "retrial_angle", "inputs", "hidden", "symmetry", "max_joint_speed", "friction",
+    "pitch", "joint_strength", "solver_iterations", "ls_iterations", "chunk", "checkpoint_every",
+    "keep_checkpoints")
+
+
+def test_every_field_added_since_the_first_checkpoints_has_its_old_value():
+    from mjx_quad.config import ADDED_FIELDS, Config
+    fields = {f.name for f in dataclasses.fields(Config)}
+    assert set(FIRST_CHECKPOINT_FIELDS) <= fields
+    assert fields - set(FIRST_CHECKPOINT_FIELDS) - set(ADDED_FIELDS) == set()
+    assert not set(ADDED_FIELDS) & set(FIRST_CHECKPOINT_FIELDS)
+    first = {k: v for k, v in ckpt.jsonable(CK.to_dict()).items() if k in FIRST_CHECKPOINT_FIELDS}
+    assert ckpt.config_diff(first, ckpt.jsonable(Config.from_dict(first).to_dict())) == []
+
+
 # ---- evolve, checkpointed and resumed in this process ---------------------------------------
 
 @pytest.fixture(scope="module")
