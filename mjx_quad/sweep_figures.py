@@ -33,15 +33,29 @@ def fitness_label(task: str, what: str) -> str:
     return f"{what} fitness ({unit})"
 
 
-def _numeric_axis(sr: SweepResult) -> str | None:
-    """The single numeric grid field, if there is one (else points are categories)."""
-    numeric = [k for k, v in sr.grid.items() if all(isinstance(x, (int, float)) for x in v)]
-    return numeric[0] if len(sr.grid) == 1 and numeric else None
+def _is_numeric(values) -> bool:
+    return all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in values)
+
+
+def _axes_of(sr: SweepResult) -> tuple[str | None, str | None]:
+    """(x axis, series): a one-field numeric grid is drawn over its values; a two-field grid with
+    a numeric field over that field's values, one line a value of the other; else (None, None),
+    and points are categories."""
+    keys = list(sr.grid)
+    numeric = [k for k in keys if _is_numeric(sr.grid[k])]
+    if len(keys) == 1 and numeric:
+        return numeric[0], None
+    if len(keys) == 2 and numeric:
+        x = numeric[0]
+        return x, next(k for k in keys if k != x)
+    return None, None
 
 
 def final_fitness_figure(sr: SweepResult, path) -> Path:
     stats = sr.point_stats()
-    axis = _numeric_axis(sr)
+    axis, series = _axes_of(sr)
+    groups = ([[p for p, pt in enumerate(sr.points) if pt[series] == v] for v in sr.grid[series]]
+              if series else [list(range(len(stats)))])
     x = [s[axis] for s in stats] if axis else list(range(len(stats)))
     fig, axes = plt.subplots(1, 2, figsize=(10, 4))
     retrial = {"walk": "best walker, re-trial distance (m)",
@@ -50,13 +64,23 @@ def final_fitness_figure(sr: SweepResult, path) -> Path:
         sr.base.task, "best stander, forward drift over re-trials (m)")
     for ax, key, label in ((axes[0], "fitness", fitness_label(sr.base.task, "final best")),
                            (axes[1], "retrial_distance", retrial)):
-        ax.errorbar(x, [s[f"{key}_mean"] for s in stats], yerr=[s[f"{key}_ci95"] for s in stats],
-                    fmt="o-", capsize=4)
-        for p in range(len(stats)):
-            vals = [run_value(r, key) for r in sr.runs_of(p)]
-            ax.scatter([x[p]] * len(vals), vals, s=8, alpha=0.35, color="gray")
+        for g, points in enumerate(groups):
+            name = f"{series}={sr.grid[series][g]}" if series else None
+            line = ax.errorbar([x[p] for p in points], [stats[p][f"{key}_mean"] for p in points],
+                               yerr=[stats[p][f"{key}_ci95"] for p in points], fmt="o-",
+                               capsize=4, label=name)
+            for p in points:
+                vals = [run_value(r, key) for r in sr.runs_of(p)]
+                ax.scatter([x[p]] * len(vals), vals, s=8, alpha=0.35,
+                           color=line[0].get_color() if series else "gray")
         ax.set_ylabel(label)
+        means = np.abs([s[f"{key}_mean"] for s in stats])
+        typical = float(np.median(means))
+        if typical > 0 and means.max() > 50 * typical:   # one point dwarfs the rest
+            ax.set_yscale("symlog", linthresh=typical)
         ax.set_xlabel(AXIS_LABELS.get(axis, axis) if axis else "point")
+        if series:
+            ax.legend(fontsize=8)
         if not axis:
             ax.set_xticks(x, [sr.point_label(p) for p in range(len(stats))], rotation=20, fontsize=7)
     n = len(sr.seeds)

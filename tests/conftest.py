@@ -10,20 +10,33 @@ import tempfile
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
 os.environ["MJX_QUAD_COMPILE_CACHE"] = "0"   # the CLI's own cache stays off; test_cli checks it
 
-# The suite is mostly compiles of tiny programs. XLA's CPU loop emitters (its fusion emitters
-# off) compile MJX's programs 1.6x faster and run them about as fast at these sizes (a paper-sized
-# generation 5-12% slower, so the package keeps XLA's default: benchmarks/RESULTS.md, session 23).
-# Set in XLA_FLAGS, so every program and every test's subprocess gets it, once a subprocess shows
-# that this jaxlib knows the flag (an unknown XLA_FLAGS entry aborts a process).
-# MJX_QUAD_TEST_XLA_DEFAULTS=1 runs the suite under XLA's defaults.
+# The suite is mostly compiles of tiny programs, so it asks XLA's CPU compiler for less work:
+# - its loop emitters (fusion emitters off) compile MJX's programs 1.6x faster and run them about
+#   as fast at these sizes (a paper-sized generation 5-12% slower, so the package keeps XLA's
+#   default: benchmarks/RESULTS.md, session 23);
+# - LLVM at -O0: the whole suite in 532 s instead of 771-887 s (session 30). The code rounds a
+#   little differently, so tests whose claim is about the users' compiled code (the same bits
+#   from two programs, float32 error against MJX's) carry `@pytest.mark.xla_opt` and run in a
+#   process of their own at LLVM's default optimisation (`pytest_pyfunc_call` below).
+# Set in XLA_FLAGS, so every program and every test's subprocess gets them, once a subprocess
+# shows that this jaxlib knows the flags (an unknown XLA_FLAGS entry aborts a process).
+# MJX_QUAD_TEST_XLA=opt keeps LLVM's optimisation (the loop emitters only); =defaults (or the
+# older MJX_QUAD_TEST_XLA_DEFAULTS=1) runs the suite under XLA's defaults.
 FAST_COMPILE = "--xla_cpu_use_fusion_emitters=false"
+NO_LLVM_OPT = "--xla_backend_optimization_level=0"
+MODE = ("defaults" if os.environ.get("MJX_QUAD_TEST_XLA_DEFAULTS") == "1"
+        else os.environ.get("MJX_QUAD_TEST_XLA", "fast"))
+if MODE not in ("fast", "opt", "defaults"):
+    raise ValueError(f"MJX_QUAD_TEST_XLA must be fast, opt or defaults, not {MODE!r}")
 
 
 def _with_fast_compile() -> None:
+    wanted = {"fast": [FAST_COMPILE, NO_LLVM_OPT], "opt": [FAST_COMPILE], "defaults": []}[MODE]
     flags = os.environ.get("XLA_FLAGS", "")
-    if FAST_COMPILE in flags or os.environ.get("MJX_QUAD_TEST_XLA_DEFAULTS") == "1":
+    missing = [f for f in wanted if f not in flags.split()]
+    if not missing:
         return
-    flags = f"{flags} {FAST_COMPILE}".strip()
+    flags = " ".join([flags, *missing]).strip()
     try:
         probe = subprocess.run([sys.executable, "-c", "import jax.numpy as j; j.ones(2).sum()"],
                                env=dict(os.environ, XLA_FLAGS=flags), capture_output=True,
@@ -83,6 +96,23 @@ def cpu_devices_env(n: int) -> dict:
     return dict(os.environ, XLA_FLAGS=flags.strip(), JAX_PLATFORMS="cpu")
 
 
+def pytest_pyfunc_call(pyfuncitem):
+    """A test marked `xla_opt`, in a suite run at LLVM -O0, runs in a pytest process of its own
+    at LLVM's default optimisation (its fixtures are set up here as well, so keep them cheap)."""
+    flags = os.environ.get("XLA_FLAGS", "").split()
+    if pyfuncitem.get_closest_marker("xla_opt") is None or NO_LLVM_OPT not in flags:
+        return None
+    env = dict(os.environ, XLA_FLAGS=" ".join(f for f in flags if f != NO_LLVM_OPT),
+               MJX_QUAD_TEST_XLA="opt")
+    p = subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "no:xdist", "-p",
+                        "no:cacheprovider", "-o", "addopts=", pyfuncitem.nodeid],
+                       cwd=str(pyfuncitem.config.rootpath), env=env, capture_output=True,
+                       text=True, timeout=900)
+    assert p.returncode == 0, ("at LLVM's default optimisation:\n"
+                               f"{p.stdout[-6000:]}{p.stderr[-2000:]}")
+    return True
+
+
 def pytest_unconfigure(config):
     """The process that made the cache removes it at the end of the run."""
     if _OWN_CACHE:
@@ -92,11 +122,6 @@ def pytest_unconfigure(config):
 @pytest.fixture(scope="session")
 def tiny_result():
     return evolve(TINY, progress=None)
-
-
-@pytest.fixture(scope="session")
-def tiny_trials_result():
-    return evolve(TINY_TRIALS, progress=None)
 
 
 def run_notebook(name: str, env: dict, cwd) -> tuple[str, int]:

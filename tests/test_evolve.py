@@ -142,8 +142,9 @@ def test_elites_survive_unchanged():
     assert s2.population.shape == s0.population.shape
 
 
-def test_trials_rescore_elites(tiny_trials_result):
-    r = tiny_trials_result
+@pytest.mark.xla_opt   # the evolution's scoring and a fresh one give the same bits
+def test_trials_rescore_elites():
+    r = evolve(TINY_TRIALS, progress=None)
     assert TINY_TRIALS.rescore_elites
     f = evaluate(TINY_TRIALS, r.final_population, r.final_trial_key)
     np.testing.assert_array_equal(f, r.final_fitness)          # every slot freshly scored

@@ -20,6 +20,7 @@ def _mjx_solve(mass, jac, weight, grad):
     return jax.scipy.linalg.cho_solve(jax.scipy.linalg.cho_factor(h), grad)
 
 
+@pytest.mark.xla_opt   # float32 error against MJX's, as the users' compiled code rounds
 @pytest.mark.parametrize("nv,rows", [(14, 76), (5, 3), (16, 16)])
 def test_solve_is_the_cholesky_solve(nv, rows):
     """Random SPD problems, with inactive rows (weight 0), sizes off and on the padding."""

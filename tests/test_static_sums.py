@@ -135,6 +135,7 @@ def _loose_scatters(jaxpr) -> list:
             if e.primitive.name == "scatter" and not e.params["unique_indices"]]
 
 
+@pytest.mark.xla_opt   # two programs' steps, the same to the bit
 def test_quaternions_by_concatenation(states, monkeypatch):
     """Inside the context MJX's `axis_angle_to_quat` is the same quaternion to the bit with no
     scatter; the step is the same to the bit as with MJX's own, and its hinge and free-joint

@@ -174,6 +174,20 @@ def test_cli_sweep_tiny_writes_figures(tmp_path, capsys):
     assert len(SweepResult.load(out).results) == 4
 
 
+def test_figures_draw_a_two_field_grid_as_one_line_a_value(four_runs, tmp_path):
+    from mjx_quad.sweep_figures import _axes_of, final_fitness_figure
+    two = SweepResult(name="t", base=TINY, grid={"pitch": [0.0], "friction": [0.2, 0.5]},
+                      seeds=SEEDS, points=[{"pitch": 0.0, "friction": 0.2},
+                                           {"pitch": 0.0, "friction": 0.5}],
+                      point_of_run=[0, 0, 1, 1], results=four_runs)
+    assert _axes_of(two) == ("pitch", "friction")
+    assert _axes_of(dataclasses.replace(two, grid=GRID)) == ("friction", None)
+    assert _axes_of(dataclasses.replace(two, grid={"inputs": ["full", "minimal"]})) == (None, None)
+    assert _axes_of(dataclasses.replace(two, grid={"inputs": ["full"], "friction": [0.2]})) == (
+        "friction", "inputs")
+    assert final_fitness_figure(two, tmp_path / "f.png").stat().st_size > 10_000
+
+
 def test_sweeps_notebook_on_a_saved_sweep(four_runs, tmp_path):
     sr = SweepResult(name="friction", base=TINY, grid=GRID, seeds=SEEDS,
                      points=[{"friction": 0.2}, {"friction": 0.5}], point_of_run=[0, 0, 1, 1],

@@ -41,3 +41,12 @@ def test_extra_options_reach_the_programs_jit_makes_inside():
     with pytest.raises(Exception, match="xla_bogus_option_for_a_test"):   # XLA refuses it
         f.lower(1.0).compile()
     assert float(g(1.0)) == 2.0
+
+
+@pytest.mark.xla_opt
+def test_an_xla_opt_test_runs_at_llvms_default_optimisation():
+    """(tests/conftest.py) Under the suite's -O0 a marked test runs in a process without it."""
+    import os
+    from conftest import NO_LLVM_OPT
+    assert NO_LLVM_OPT not in os.environ.get("XLA_FLAGS", "").split()
+    assert os.environ.get("MJX_QUAD_TEST_XLA") in ("opt", "defaults", None)
