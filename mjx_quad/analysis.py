@@ -145,12 +145,19 @@ def rough_experiment(cfg, genome, heights=ROUGH_HEIGHTS, engine: str = "native",
     return own, np.array(out)
 
 
-def gait_of(traj: replay.Trajectory, leg_scale: float | None = None) -> dict:
-    """Gait class from the feet, and from feet-or-shins (a robot walking on its knees), of a
+def gaits_of(traj: replay.Trajectory, leg_scale: float | None = None
+             ) -> tuple[gait.Gait, gait.Gait]:
+    """The gait from the feet, and from feet-or-shins (a robot walking on its knees), of a
     body whose legs are `leg_scale` times the asset's (`Config.leg_scale`)."""
     z, low = traj.torso_pos[:, 2], gait.lying_height(leg_scale)
     feet = gait.classify(traj.contacts, TIMESTEP, torso_height=z, lying=low)
     legs = gait.classify(traj.contacts | traj.shin_contacts, TIMESTEP, torso_height=z, lying=low)
+    return feet, legs
+
+
+def gait_of(traj: replay.Trajectory, leg_scale: float | None = None) -> dict:
+    """`gaits_of`'s classes and descriptions."""
+    feet, legs = gaits_of(traj, leg_scale)
     return {"feet": feet.name, "feet_detail": feet.describe(), "legs": legs.name,
             "legs_detail": legs.describe()}
 

@@ -61,6 +61,9 @@ def _parser() -> argparse.ArgumentParser:
                    help="engines compared over the same re-trials (comma list; '' for none)")
     a.add_argument("--retrials", type=int, default=32, help="re-trials of each comparison")
     a.add_argument("-o", "--out", default=None, help="picture directory (default RESULT/analysis)")
+    g = sub.add_parser("gaits", help="the gaits of a sweep's champions, a census per point")
+    g.add_argument("sweep_dir")
+    g.add_argument("--engine", default="native", help="engine of the replays: native (default) or mjx")
     r = sub.add_parser("render", help="write a video (MP4 or GIF) of the best genome walking")
     r.add_argument("result")
     r.add_argument("-o", "--out", default="walker.mp4", help="video file, .mp4 or .gif")
@@ -70,7 +73,7 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--size", default="320x240", help="WIDTHxHEIGHT, at most 640x480")
     r.add_argument("--steer", type=float, choices=(1.0, -1.0), default=None,
                    help="a turn or steer result's command: 1 asks left (the default), -1 right")
-    for name, parser in (("show", s), ("sweep", w), ("analyze", a), ("render", r)):
+    for name, parser in (("show", s), ("sweep", w), ("analyze", a), ("gaits", g), ("render", r)):
         parser.error = lambda message, name=name: _usage_error(name, message)
     return p
 
@@ -337,6 +340,28 @@ def _analyze(args) -> int:
 
 
 @_analysis_errors
+def _gaits(args) -> int:
+    from mjx_quad.sweep_gaits import point_census, sweep_gaits, write_csv
+    from mjx_quad.replay import check_engine
+    from mjx_quad.sweep_result import SweepResult
+    check_engine(args.engine)
+    sr = SweepResult.load(args.sweep_dir)
+    rows = sweep_gaits(sr, args.engine, progress=lambda line: print(line, flush=True))
+    census = point_census(sr, rows)
+    for c in census:
+        point = ", ".join(f"{k}={c[k]}" for k in sr.grid) or "base"
+        print(f"  {point}: {c['gaits']}; swing front/rear: hips {c['front_hip_swing']:.2f}/"
+              f"{c['rear_hip_swing']:.2f}, knees {c['front_knee_swing']:.2f}/"
+              f"{c['rear_knee_swing']:.2f} rad; duty {c['front_duty']:.2f}/{c['rear_duty']:.2f}; "
+              f"rear-led {c['rear_led']} of {c['runs']}")
+    d = Path(args.sweep_dir)
+    write_csv(rows, d / "gaits.csv")
+    write_csv(census, d / "gait_points.csv")
+    print(f"wrote {d / 'gaits.csv'} and {d / 'gait_points.csv'}")
+    return 0
+
+
+@_analysis_errors
 def _render(args) -> int:
     from mjx_quad.render import render
     from mjx_quad.result import Result
@@ -394,7 +419,7 @@ def main(argv: list[str] | None = None) -> int:
     compile_cache()
     try:
         return {"evolve": _evolve, "show": _show, "sweep": _sweep, "analyze": _analyze,
-                "render": _render}[args.command](args)
+                "gaits": _gaits, "render": _render}[args.command](args)
     except (ConfigError, AssetError, ResultError, CheckpointError, OSError,
             MissingPackageError) as e:
         print(f"mjx-quad: error: {e}", file=sys.stderr)

@@ -21,24 +21,25 @@ def _mjx_solve(mass, jac, weight, grad):
 
 
 @pytest.mark.xla_opt   # float32 error against MJX's, as the users' compiled code rounds
-@pytest.mark.parametrize("nv,rows", [(14, 76), (5, 3), (16, 16)])
-def test_solve_is_the_cholesky_solve(nv, rows):
-    """Random SPD problems, with inactive rows (weight 0), sizes off and on the padding."""
-    rng = np.random.default_rng(nv)
-    b = 6
-    a = rng.normal(size=(b, nv, nv))
-    mass = (a @ a.transpose(0, 2, 1) * 0.01 + 0.02 * np.eye(nv)).astype(np.float32)
-    jac = rng.normal(size=(b, rows, nv)).astype(np.float32)
-    weight = (rng.uniform(0, 10, (b, rows)) * (rng.random((b, rows)) > 0.5)).astype(np.float32)
-    grad = rng.normal(size=(b, nv)).astype(np.float32)
-    got = np.asarray(jax.jit(jax.vmap(newton.solve))(mass, jac, weight, grad))
-    mjx_f32 = np.asarray(jax.jit(jax.vmap(_mjx_solve))(mass, jac, weight, grad))
-    assert got.shape == (b, nv) and np.all(np.isfinite(got))
-    h = mass.astype(np.float64) + np.einsum("bri,br,brj->bij", jac, weight, jac)
-    exact = np.linalg.solve(h, grad.astype(np.float64)[..., None])[..., 0]
-    # as close to the float64 answer as MJX's own float32 solve is (to a small factor)
-    err = lambda x: np.abs(x - exact).max(-1) / np.abs(exact).max(-1)
-    assert np.all(err(got) <= 4 * err(mjx_f32) + 1e-6), (err(got), err(mjx_f32))
+def test_solve_is_the_cholesky_solve():
+    """Random SPD problems, with inactive rows (weight 0), sizes off and on the padding (one
+    test, not three: each `xla_opt` test starts a process)."""
+    for nv, rows in ((14, 76), (5, 3), (16, 16)):
+        rng = np.random.default_rng(nv)
+        b = 6
+        a = rng.normal(size=(b, nv, nv))
+        mass = (a @ a.transpose(0, 2, 1) * 0.01 + 0.02 * np.eye(nv)).astype(np.float32)
+        jac = rng.normal(size=(b, rows, nv)).astype(np.float32)
+        weight = (rng.uniform(0, 10, (b, rows)) * (rng.random((b, rows)) > 0.5)).astype(np.float32)
+        grad = rng.normal(size=(b, nv)).astype(np.float32)
+        got = np.asarray(jax.jit(jax.vmap(newton.solve))(mass, jac, weight, grad))
+        mjx_f32 = np.asarray(jax.jit(jax.vmap(_mjx_solve))(mass, jac, weight, grad))
+        assert got.shape == (b, nv) and np.all(np.isfinite(got))
+        h = mass.astype(np.float64) + np.einsum("bri,br,brj->bij", jac, weight, jac)
+        exact = np.linalg.solve(h, grad.astype(np.float64)[..., None])[..., 0]
+        # as close to the float64 answer as MJX's own float32 solve is (to a small factor)
+        err = lambda x: np.abs(x - exact).max(-1) / np.abs(exact).max(-1)
+        assert np.all(err(got) <= 4 * err(mjx_f32) + 1e-6), (nv, rows, err(got), err(mjx_f32))
 
 
 @pytest.fixture(scope="module")

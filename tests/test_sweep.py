@@ -188,6 +188,29 @@ def test_figures_draw_a_two_field_grid_as_one_line_a_value(four_runs, tmp_path):
     assert final_fitness_figure(two, tmp_path / "f.png").stat().st_size > 10_000
 
 
+def test_gait_census_of_a_saved_sweep(four_runs, tmp_path, capsys):
+    from mjx_quad.sweep_gaits import champion_gait
+    sr = SweepResult(name="t", base=TINY, grid=GRID, seeds=SEEDS,
+                     points=[{"friction": 0.2}, {"friction": 0.5}], point_of_run=[0, 0, 1, 1],
+                     results=four_runs)
+    sr.save(tmp_path / "sw")
+    assert cli.main(["gaits", str(tmp_path / "sw")]) == 0
+    assert "friction=0.5: " in capsys.readouterr().out
+    rows = (tmp_path / "sw" / "gaits.csv").read_text().splitlines()
+    points = (tmp_path / "sw" / "gait_points.csv").read_text().splitlines()
+    assert len(rows) == 5 and len(points) == 3 and points[1].startswith("0.2,2,")
+    row = dict(zip(rows[0].split(","), rows[1].split(",")))
+    # its fitness was its distance squared (MJX), here replayed on the C engine
+    assert float(row["distance"]) == pytest.approx(np.sqrt(four_runs[0].best_fitness), abs=2e-3)
+    assert all(0 <= float(row[f"{leg}_duty"]) <= 1 for leg in ("fl", "fr", "rl", "rr"))
+    # a genome whose networks are silent holds its joints: no swing
+    still = np.array(four_runs[0].best_genome)
+    still[:TINY.num_weights] = 0.0
+    g = champion_gait(TINY, still)
+    assert max(v for k, v in g.items() if k.endswith("_swing")) < 0.05
+    assert cli.main(["gaits", str(tmp_path / "sw"), "--engine", "bogus"]) == 2
+
+
 def test_sweeps_notebook_on_a_saved_sweep(four_runs, tmp_path):
     sr = SweepResult(name="friction", base=TINY, grid=GRID, seeds=SEEDS,
                      points=[{"friction": 0.2}, {"friction": 0.5}], point_of_run=[0, 0, 1, 1],
