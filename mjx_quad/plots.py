@@ -19,8 +19,12 @@ LEG_NAMES = ("front left", "front right", "rear left", "rear right")
 
 
 def _save(fig, path):
+    """Write `fig` to `path`, if given, and then release it from pyplot, so that analysing many
+    results in one process does not pile up open figures; the returned figure still displays
+    and saves."""
     if path is not None:
         fig.savefig(os.fspath(path), dpi=110, bbox_inches="tight")
+        plt.close(fig)
     return fig
 
 

@@ -14,10 +14,11 @@ os.environ["MJX_QUAD_COMPILE_CACHE"] = "0"   # the CLI's own cache stays off; te
 # - its loop emitters (fusion emitters off) compile MJX's programs 1.6x faster and run them about
 #   as fast at these sizes (a paper-sized generation 5-12% slower, so the package keeps XLA's
 #   default: benchmarks/RESULTS.md, session 23);
-# - LLVM at -O0: the whole suite in 532 s instead of 771-887 s (session 30). The code rounds a
-#   little differently, so tests whose claim is about the users' compiled code (the same bits
-#   from two programs, float32 error against MJX's) carry `@pytest.mark.xla_opt` and run in a
-#   process of their own at LLVM's default optimisation (`pytest_pyfunc_call` below).
+# - LLVM at -O0: the whole suite took 532 s instead of 771-887 s (session 30, 2 cores). The code
+#   rounds a little differently, so tests whose claim is about the users' compiled code (the same
+#   bits from two programs, float32 error against MJX's) carry `@pytest.mark.xla_opt` and run in
+#   a process of their own at LLVM's default optimisation (`pytest_pyfunc_call` below): with
+#   them, 676 s.
 # Set in XLA_FLAGS, so every program and every test's subprocess gets them, once a subprocess
 # shows that this jaxlib knows the flags (an unknown XLA_FLAGS entry aborts a process).
 # MJX_QUAD_TEST_XLA=opt keeps LLVM's optimisation (the loop emitters only); =defaults (or the

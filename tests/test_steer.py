@@ -134,7 +134,10 @@ def test_saved_steerer_turns_walks_each_way_and_analyzes(tmp_path):
     assert min(left.distance, right.distance) > 0.7, (left.distance, right.distance)
     assert min(left.mean_facing, right.mean_facing) > 0.7
     short = dataclasses.replace(r, config=dataclasses.replace(r.config, trial_seconds=2.0))
+    import matplotlib.pyplot as plt
+    open_before = plt.get_fignums()
     s = analysis.analyze(short, tmp_path, engine="native", compare=(), n=2, period_n=1, log=None)
+    assert plt.get_fignums() == open_before        # its pictures written and released
     t = s["turn"]
     assert s["task"] == "steer" and s["unit"] == "m" and s["distance"] == t["left_m"]
     for side, sign in (("left", 1.0), ("right", -1.0)):
