@@ -224,10 +224,10 @@ class Config:
 
 # Fields added after checkpoints were first written, with the value a checkpoint lacking them
 # implies, so that older runs still resume.
-ADDED_FIELDS = {"impl": "jax", "unroll": 1, "unroll_solver": None, "line_search": "zoom", "fused_newton": False,
-                "static_sums": False, "carpet_at": None, "carpet_friction": CARPET_FRICTION,
-                "terrain": "flat", "rough_height": ROUGH_HEIGHT, "head_mass": None,
-                "leg_scale": None, "rhythm": "square", "init_tau": INIT_TAU,
+ADDED_FIELDS = {"impl": "jax", "unroll": 1, "unroll_solver": None, "line_search": "zoom",
+                "fused_newton": False, "static_sums": False, "carpet_at": None,
+                "carpet_friction": CARPET_FRICTION, "terrain": "flat", "rough_height": ROUGH_HEIGHT,
+                "head_mass": None, "leg_scale": None, "rhythm": "square", "init_tau": INIT_TAU,
                 "tau_bounds": TAU_BOUNDS, "leg_choices": None, "bearing": BEARING,
                 "facing": False}
 

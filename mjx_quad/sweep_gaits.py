@@ -5,8 +5,8 @@ only the hind legs walking), up hill the opposite, more bounding at higher joint
 Each run's champion is re-played once, unperturbed, on an engine (the C engine by default); the
 steady part of the trial (after the first quarter) gives its gait class (`analysis.gaits_of`),
 each foot's duty (the share of the time it is down, its contacts cleaned of chatter as the class
-is found) and each leg's swing (the standard deviation of its hip and knee angles, rad). Per point: a census of the classes and the front legs'
-swing and duty against the rear legs'.
+is found) and each leg's swing (the standard deviation of its hip and knee angles, rad). Per
+point: a census of the classes and the front legs' swing and duty against the rear legs'.
 """
 
 from __future__ import annotations
@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from mjx_quad import analysis, replay
+from mjx_quad import analysis, morphology, replay
 from mjx_quad.body import LEGS
 from mjx_quad.sweep_result import SweepResult
 
@@ -25,7 +25,9 @@ SKIP = 0.25   # the share of the trial dropped before its steady part, as gait.c
 
 
 def champion_gait(cfg, genome, engine: str = "native") -> dict:
-    """Gait, per-leg swing and duty, and progress of one genome's unperturbed trial."""
+    """Gait, per-leg swing and duty, and progress of one genome's unperturbed trial (a genome
+    with co-evolved legs on the legs it chose)."""
+    cfg, genome = morphology.fixed(cfg, genome)
     traj = replay.replay(cfg, genome, engine=engine)
     steady = slice(int(SKIP * len(traj.time)), None)
     angles = traj.joint_pos[steady].reshape(-1, len(LEGS), 2)    # (T, leg, hip/knee)
