@@ -64,6 +64,13 @@ def _parser() -> argparse.ArgumentParser:
     g = sub.add_parser("gaits", help="the gaits of a sweep's champions, a census per point")
     g.add_argument("sweep_dir")
     g.add_argument("--engine", default="native", help="engine of the replays: native (default) or mjx")
+    t = sub.add_parser("transfer", help="a sweep's champions re-tried at each value of one of "
+                       "its fields (e.g. evolved on one slope, walking on another)")
+    t.add_argument("sweep_dir")
+    t.add_argument("--field", required=True, help="a field the sweep varies, e.g. pitch")
+    t.add_argument("--retrials", type=int, default=4, help="perturbed re-trials of each champion "
+                   "at each value")
+    t.add_argument("--engine", default="native", help="engine of the replays: native (default) or mjx")
     r = sub.add_parser("render", help="write a video (MP4 or GIF) of the best genome walking")
     r.add_argument("result")
     r.add_argument("-o", "--out", default="walker.mp4", help="video file, .mp4 or .gif")
@@ -73,7 +80,8 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--size", default="320x240", help="WIDTHxHEIGHT, at most 640x480")
     r.add_argument("--steer", type=float, choices=(1.0, -1.0), default=None,
                    help="a turn or steer result's command: 1 asks left (the default), -1 right")
-    for name, parser in (("show", s), ("sweep", w), ("analyze", a), ("gaits", g), ("render", r)):
+    for name, parser in (("show", s), ("sweep", w), ("analyze", a), ("gaits", g),
+                         ("transfer", t), ("render", r)):
         parser.error = lambda message, name=name: _usage_error(name, message)
     return p
 
@@ -362,6 +370,20 @@ def _gaits(args) -> int:
 
 
 @_analysis_errors
+def _transfer(args) -> int:
+    from mjx_quad import sweep_transfer
+    from mjx_quad.sweep_result import SweepResult
+    sr = SweepResult.load(args.sweep_dir)
+    values, m = sweep_transfer.transfer(sr, args.field, args.retrials, args.engine,
+                                        progress=lambda line: print(line, flush=True))
+    d = Path(args.sweep_dir)
+    csv_path = sweep_transfer.write_csv(sr, args.field, values, m, d / f"transfer_{args.field}.csv")
+    png = sweep_transfer.figure(sr, args.field, values, m, d / f"transfer_{args.field}.png")
+    print(f"wrote {csv_path} and {png}")
+    return 0
+
+
+@_analysis_errors
 def _render(args) -> int:
     from mjx_quad.render import render
     from mjx_quad.result import Result
@@ -419,7 +441,7 @@ def main(argv: list[str] | None = None) -> int:
     compile_cache()
     try:
         return {"evolve": _evolve, "show": _show, "sweep": _sweep, "analyze": _analyze,
-                "gaits": _gaits, "render": _render}[args.command](args)
+                "gaits": _gaits, "transfer": _transfer, "render": _render}[args.command](args)
     except (ConfigError, AssetError, ResultError, CheckpointError, OSError,
             MissingPackageError) as e:
         print(f"mjx-quad: error: {e}", file=sys.stderr)

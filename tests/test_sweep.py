@@ -211,6 +211,31 @@ def test_gait_census_of_a_saved_sweep(four_runs, tmp_path, capsys):
     assert cli.main(["gaits", str(tmp_path / "sw"), "--engine", "bogus"]) == 2
 
 
+def test_transfer_re_tries_each_points_champions_at_every_value(four_runs, tmp_path, capsys):
+    import jax
+    from mjx_quad import analysis, replay
+    from mjx_quad.sweep_transfer import KEY, transfer
+    sr = SweepResult(name="t", base=TINY, grid=GRID, seeds=SEEDS,
+                     points=[{"friction": 0.2}, {"friction": 0.5}], point_of_run=[0, 0, 1, 1],
+                     results=four_runs)
+    values, m = transfer(sr, "friction", n=2)
+    assert values == [0.2, 0.5] and m.shape == (2, 2)
+    # a point's own value: its champions' own re-trials
+    pert = analysis.perturbations(jax.random.PRNGKey(KEY), 2, TINY.retrial_angle)
+    own = [replay.distances(r.config, r.best_genome, pert)[0] for r in four_runs[2:]]
+    assert m[1, 1] == pytest.approx(np.mean(own), abs=1e-6)
+    assert m[1, 0] != m[1, 1]      # the other friction moves them otherwise
+    sr.save(tmp_path / "sw")
+    assert cli.main(["transfer", str(tmp_path / "sw"), "--field", "friction", "--retrials",
+                     "1"]) == 0
+    assert (tmp_path / "sw" / "transfer_friction.png").stat().st_size > 10_000
+    lines = (tmp_path / "sw" / "transfer_friction.csv").read_text().splitlines()
+    assert lines[0] == "point,friction=0.2,friction=0.5" and len(lines) == 3
+    capsys.readouterr()
+    assert cli.main(["transfer", str(tmp_path / "sw"), "--field", "pitch"]) == 2
+    assert "not a field this sweep varies" in capsys.readouterr().err
+
+
 def test_sweeps_notebook_on_a_saved_sweep(four_runs, tmp_path):
     sr = SweepResult(name="friction", base=TINY, grid=GRID, seeds=SEEDS,
                      points=[{"friction": 0.2}, {"friction": 0.5}], point_of_run=[0, 0, 1, 1],
