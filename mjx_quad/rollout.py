@@ -285,8 +285,10 @@ def carpet_mu(phys, friction_scale=None):
     return phys.carpet_friction if friction_scale is None else phys.carpet_friction * friction_scale
 
 
-def _trial(cfg, mx, phys, d0, genome, pert_qpos, pert_qvel, friction_scale, terrain_seed, steer):
-    """One robot, one trial (vmapped by `simulate`), from `d0` (`initial_data`)."""
+def _trial(cfg, mx, phys, d0, genome, pert_qpos, pert_qvel, friction_scale, terrain_seed, steer,
+           zero=0.0):
+    """One robot, one trial (vmapped by `simulate`), from `d0` (`initial_data`). `zero` is 0,
+    per robot under `simulate`'s vmap, so that the scan's sums start per robot."""
     scale = friction_scale if cfg.perturb_friction > 0 else None
     legs = None if cfg.leg_choices is None else morphology.level(cfg, genome)
     m, d = trial_start(cfg, mx, phys, d0, pert_qpos, pert_qvel, scale, terrain_seed, legs)
@@ -317,8 +319,9 @@ def _trial(cfg, mx, phys, d0, genome, pert_qpos, pert_qvel, friction_scale, terr
         return (d, acc, jnp.maximum(peak, torso_speed_sq(d.qvel)), yaw, y), None
 
     # the peak counts the start state too
-    start = (d, jnp.float32(0), torso_speed_sq(d.qvel), heading(d.qpos[3:7]),
-             policy.initial_state(cfg))
+    y0 = policy.initial_state(cfg)
+    start = (d, jnp.float32(zero), torso_speed_sq(d.qvel), heading(d.qpos[3:7]),
+             None if y0 is None else y0 + zero)
     (d, acc, peak, _, _), _ = jax.lax.scan(step, start, jnp.arange(steps), unroll=cfg.unroll)
     q = d.qpos
     unstable = is_unstable(q, d.qvel, peak)
@@ -347,9 +350,16 @@ def simulate(cfg, mx, phys, genomes: jax.Array, pert: Perturbation) -> Outcome:
     """Run one trial for each row of `genomes` (batch, genome_size) under `pert`."""
     batch = genomes.shape[0]
     cfg = resolved(cfg, mx, batch)
-    run = functools.partial(_trial, cfg, mx, phys, initial_data(cfg, mx, batch))
-    return jax.vmap(run)(genomes, pert.qpos, pert.qvel, pert.friction_scale, pert.terrain,
-                         pert.steer)
+    d0 = initial_data(cfg, mx, batch)
+    args = (genomes, pert.qpos, pert.qvel, pert.friction_scale, pert.terrain, pert.steer)
+    if cfg.impl != "jax":   # MJX-Warp's Data is sized for the whole batch: not broadcast
+        return jax.vmap(functools.partial(_trial, cfg, mx, phys, d0))(*args)
+    # The scan's carry is per robot from its first step: vmap's rule for a scan otherwise
+    # batches the traced step twice, once to learn which carries the steps make per robot
+    # (0.4 s of the paper chunk's first trace on a CPU; the same results to the bit)
+    d0 = jax.tree.map(lambda a: jnp.broadcast_to(a, (batch,) + jnp.shape(a)), d0)
+    return jax.vmap(functools.partial(_trial, cfg, mx, phys))(d0, *args,
+                                                              jnp.zeros(batch, jnp.float32))
 
 
 def score(cfg, mx, phys, genomes: jax.Array, key) -> tuple[jax.Array, Outcome]:
