@@ -5,10 +5,17 @@ compile's wall and one table of the events with the most time; nested events eac
 rows overlap.
 
     python benchmarks/compile_trace.py --preset paper --top 40
+
+`--trace-only` times the first trace of the chunk program alone (what a fresh paper run pays;
+Python-bound, so a CPU measures it too), and `--gpu-settings` traces the GPU's program on any
+backend (`fused_newton`, `static_sums`, `unroll_solver`, the exact search):
+
+    python benchmarks/compile_trace.py --trace-only --gpu-settings
 """
 
 import argparse
 import collections
+import dataclasses
 import glob
 import sys
 import tempfile
@@ -40,11 +47,22 @@ def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--preset", default="paper")
     ap.add_argument("--top", type=int, default=40)
+    ap.add_argument("--trace-only", action="store_true", help="time the first trace, then stop")
+    ap.add_argument("--gpu-settings", action="store_true", help="the GPU's solver settings")
     a = ap.parse_args()
     cfg = config_mod.preset(a.preset)
+    if a.gpu_settings:
+        cfg = dataclasses.replace(cfg, unroll_solver=True, line_search="exact", fused_newton=True,
+                                  static_sums=True)
     mx = rollout.make_mjx_model(cfg)
     run = evolution.make_chunk(cfg, mx, evolution.chunk_length(cfg))
     state, params = evolution.init_state(cfg), evolution.params_from_config(cfg)
+    if a.trace_only:
+        t0 = time.perf_counter()
+        run.trace(state, params)
+        print(f"{jax.devices()[0].platform}, preset {a.preset}: first trace "
+              f"{time.perf_counter() - t0:.3f} s")
+        return
     t0 = time.perf_counter()
     lowered = run.lower(state, params)
     lower_s = time.perf_counter() - t0
