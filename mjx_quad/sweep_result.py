@@ -151,6 +151,10 @@ class SweepResult:
             n_runs = len(fields["point_of_run"])
         except (ValueError, KeyError, TypeError, AttributeError) as e:
             raise ResultError(f"cannot read sweep {path}: sweep.json: {e}") from None
+        if n_runs and not (path / "runs").is_dir():
+            raise ResultError(f"{path} holds a sweep's summary but not its runs (runs/ is missing, "
+                              "as in the copies under examples/): use the directory that "
+                              "`mjx-quad sweep` wrote")
         results = [Result.load(path / "runs" / f"{i:04d}") for i in range(n_runs)]
         return cls(results=results, **fields)
 

@@ -2,6 +2,7 @@
 
 import dataclasses
 import json
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -234,6 +235,10 @@ def test_transfer_re_tries_each_points_champions_at_every_value(four_runs, tmp_p
     capsys.readouterr()
     assert cli.main(["transfer", str(tmp_path / "sw"), "--field", "pitch"]) == 2
     assert "not a field this sweep varies" in capsys.readouterr().err
+    # a summary without its runs (as examples/ keeps them) is named as such
+    shutil.rmtree(tmp_path / "sw" / "runs")
+    assert cli.main(["transfer", str(tmp_path / "sw"), "--field", "friction"]) == 2
+    assert "not its runs" in capsys.readouterr().err
 
 
 def test_sweeps_notebook_on_a_saved_sweep(four_runs, tmp_path):
