@@ -319,9 +319,9 @@ def _trial(cfg, mx, phys, d0, genome, pert_qpos, pert_qvel, friction_scale, terr
         return (d, acc, jnp.maximum(peak, torso_speed_sq(d.qvel)), yaw, y), None
 
     # the peak counts the start state too
-    y0 = policy.initial_state(cfg)
+    net0 = policy.initial_state(cfg)
     start = (d, jnp.float32(zero), torso_speed_sq(d.qvel), heading(d.qpos[3:7]),
-             None if y0 is None else y0 + zero)
+             None if net0 is None else net0 + zero)
     (d, acc, peak, _, _), _ = jax.lax.scan(step, start, jnp.arange(steps), unroll=cfg.unroll)
     q = d.qpos
     unstable = is_unstable(q, d.qvel, peak)

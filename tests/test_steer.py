@@ -109,6 +109,9 @@ def test_facing_progress_is_scored_as_the_c_engine_measures_it(scored):
     for g, d_scored in zip(genomes, np.asarray(out.distance)):
         d, bad = replay.distances(cfg, g, unperturbed, engine="native")
         np.testing.assert_allclose(d, d_scored, atol=2e-3)
+        # the MJX replay sums the facing as the scoring program does (another program, float32)
+        d_mjx, _ = replay.distances(cfg, g, unperturbed, engine="mjx")
+        np.testing.assert_allclose(d_mjx, d_scored, atol=1e-4)
         unfaced, _ = replay.distances(STEER, g, unperturbed, engine="native")
         assert np.all(np.abs(d) < np.abs(unfaced)) and not bad.any()
     np.testing.assert_allclose(out.fitness, np.maximum(out.distance, 0) ** 2, rtol=1e-6)
