@@ -248,10 +248,12 @@ def test_sweeps_notebook_on_a_saved_sweep(four_runs, tmp_path):
     sr.save(tmp_path / "sw")
     env = {"MJX_QUAD_SWEEP_DIR": str(tmp_path / "sw"), "MJX_QUAD_OUT": str(tmp_path / "figs")}
     text, images = run_notebook("sweeps.ipynb", env, tmp_path)
-    assert images == 2
+    assert images == 3
     assert "friction: 4 runs" in text and "fitness_ci95" in text
     assert (tmp_path / "figs" / "final_fitness.png").stat().st_size > 10_000
     assert (tmp_path / "figs" / "curves.png").is_file()
+    assert "point 2/2 (friction=0.5)" in text    # the transfer's progress lines
+    assert (tmp_path / "figs" / "transfer_friction.png").stat().st_size > 10_000
 
 
 @pytest.mark.slow
