@@ -241,6 +241,20 @@ def test_transfer_re_tries_each_points_champions_at_every_value(four_runs, tmp_p
     assert "not its runs" in capsys.readouterr().err
 
 
+def test_transfer_on_mjx_batches_every_pair_as_the_c_engine_replays_them(four_runs,
+                                                                          monkeypatch):
+    from mjx_quad import sweep_transfer
+    sr = SweepResult(name="t", base=TINY, grid=GRID, seeds=SEEDS,
+                     points=[{"friction": 0.2}, {"friction": 0.5}], point_of_run=[0, 0, 1, 1],
+                     results=four_runs)
+    # 8 (champion, value) pairs in slices of 3 runs: the last slice is padded
+    monkeypatch.setattr(sweep_transfer, "MAX_TRIALS", 6)
+    _, on_mjx = sweep_transfer.transfer(sr, "friction", n=2, engine="mjx")
+    _, on_c = sweep_transfer.transfer(sr, "friction", n=2)
+    np.testing.assert_allclose(on_mjx, on_c, atol=2e-3)
+    assert np.abs(on_c).max() > 1e-2
+
+
 def test_sweeps_notebook_on_a_saved_sweep(four_runs, tmp_path):
     sr = SweepResult(name="friction", base=TINY, grid=GRID, seeds=SEEDS,
                      points=[{"friction": 0.2}, {"friction": 0.5}], point_of_run=[0, 0, 1, 1],
