@@ -374,7 +374,7 @@ MJX_BATCH = 16   # MJX re-trials run in batches of this size (padded), so one co
 
 
 def _mjx_trial(cfg, mx, phys, legs, record, d0, genome, pert_qpos, pert_qvel, friction_scale,
-               terrain_seed, steer):
+               terrain_seed, steer, per_robot=None):
     """`rollout._trial`'s trial (one robot; vmapped) with the friction scale always applied,
     returning the per-step record when `record`. Checked against rollout in tests/test_replay.py."""
     m, d = rollout.trial_start(cfg, mx, phys, d0, pert_qpos, pert_qvel, friction_scale,
@@ -401,8 +401,9 @@ def _mjx_trial(cfg, mx, phys, legs, record, d0, genome, pert_qpos, pert_qvel, fr
         return carry, {"qpos": d.qpos, "qvel": d.qvel, "osc": osc, "inputs": x, "outputs": out,
                        "contacts": foot, "shin_contacts": shin}
 
-    start = (d, rollout.torso_speed_sq(d.qvel), rollout.heading(d.qpos[3:7]), jnp.float32(0),
-             jnp.float32(0), policy.initial_state(cfg))
+    start = rollout.batched_as((d, rollout.torso_speed_sq(d.qvel), rollout.heading(d.qpos[3:7]),
+                                jnp.float32(0), jnp.float32(0), policy.initial_state(cfg)),
+                               per_robot)
     (d, peak, _, turn, face, _), rec = jax.lax.scan(step, start, jnp.arange(cfg.steps))
     return {**(rec or {}), "final_qpos": d.qpos, "final_qvel": d.qvel, "peak_speed_sq": peak,
             "turn": turn, "facing": face}
@@ -428,8 +429,9 @@ def _mjx_fn_for(cfg, record: bool):
         c = rollout.resolved(cfg, mx, genomes.shape[0])
         d0 = rollout.initial_data(c, mx, genomes.shape[0])
         trial = functools.partial(_mjx_trial, c, mx, phys, legs, record, d0)
+        flags = rollout.robot_flags(genomes) if c.impl == "jax" else None
         return jax.vmap(trial)(genomes, pert.qpos, pert.qvel, pert.friction_scale, pert.terrain,
-                               pert.steer)
+                               pert.steer, flags)
 
     return run
 

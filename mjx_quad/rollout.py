@@ -286,9 +286,9 @@ def carpet_mu(phys, friction_scale=None):
 
 
 def _trial(cfg, mx, phys, d0, genome, pert_qpos, pert_qvel, friction_scale, terrain_seed, steer,
-           zero=0.0):
-    """One robot, one trial (vmapped by `simulate`), from `d0` (`initial_data`). `zero` is 0,
-    per robot under `simulate`'s vmap, so that the scan's sums start per robot."""
+           per_robot=None):
+    """One robot, one trial (vmapped by `simulate`), from `d0` (`initial_data`); `per_robot`,
+    a `robot_flags` entry or None, is for `batched_as`."""
     scale = friction_scale if cfg.perturb_friction > 0 else None
     legs = None if cfg.leg_choices is None else morphology.level(cfg, genome)
     m, d = trial_start(cfg, mx, phys, d0, pert_qpos, pert_qvel, scale, terrain_seed, legs)
@@ -319,9 +319,9 @@ def _trial(cfg, mx, phys, d0, genome, pert_qpos, pert_qvel, friction_scale, terr
         return (d, acc, jnp.maximum(peak, torso_speed_sq(d.qvel)), yaw, y), None
 
     # the peak counts the start state too
-    net0 = policy.initial_state(cfg)
-    start = (d, jnp.float32(zero), torso_speed_sq(d.qvel), heading(d.qpos[3:7]),
-             None if net0 is None else net0 + zero)
+    start = (d, jnp.float32(0), torso_speed_sq(d.qvel), heading(d.qpos[3:7]),
+             policy.initial_state(cfg))
+    start = batched_as(start, per_robot)
     (d, acc, peak, _, _), _ = jax.lax.scan(step, start, jnp.arange(steps), unroll=cfg.unroll)
     q = d.qpos
     unstable = is_unstable(q, d.qvel, peak)
@@ -351,15 +351,27 @@ def simulate(cfg, mx, phys, genomes: jax.Array, pert: Perturbation) -> Outcome:
     batch = genomes.shape[0]
     cfg = resolved(cfg, mx, batch)
     d0 = initial_data(cfg, mx, batch)
-    args = (genomes, pert.qpos, pert.qvel, pert.friction_scale, pert.terrain, pert.steer)
-    if cfg.impl != "jax":   # MJX-Warp's Data is sized for the whole batch: not broadcast
-        return jax.vmap(functools.partial(_trial, cfg, mx, phys, d0))(*args)
-    # The scan's carry is per robot from its first step: vmap's rule for a scan otherwise
-    # batches the traced step twice, once to learn which carries the steps make per robot
-    # (0.4 s of the paper chunk's first trace on a CPU; the same results to the bit)
-    d0 = jax.tree.map(lambda a: jnp.broadcast_to(a, (batch,) + jnp.shape(a)), d0)
-    return jax.vmap(functools.partial(_trial, cfg, mx, phys))(d0, *args,
-                                                              jnp.zeros(batch, jnp.float32))
+    flags = robot_flags(genomes) if cfg.impl == "jax" else None   # (MJX-Warp's Data is whole)
+    return jax.vmap(functools.partial(_trial, cfg, mx, phys, d0))(
+        genomes, pert.qpos, pert.qvel, pert.friction_scale, pert.terrain, pert.steer, flags)
+
+
+def robot_flags(genomes: jax.Array) -> jax.Array:
+    """(batch,) bools batched as `genomes` is (per robot, and per run inside a sweep's vmap);
+    their values do not matter. For `batched_as`."""
+    return genomes[:, 0] == genomes[:, 0]
+
+
+def batched_as(tree, flag):
+    """`tree` unchanged, but every leaf batched as `flag` is (a `robot_flags` entry; None leaves
+    it as it is). A trial's scan starts so: vmap's rule for a scan otherwise batches the traced
+    step twice, once to learn which carries the steps make per robot (on a CPU 0.5 s of the
+    paper chunk's first trace, 1.6 s of a sweep's; the same results to the bit)."""
+    if flag is None:
+        return tree
+    # select(flag, a, a) is a; not jnp.where, which returns an empty array as it is
+    return jax.tree.map(lambda a: jax.lax.select(jnp.broadcast_to(flag, jnp.shape(a)), a, a),
+                        tree)
 
 
 def score(cfg, mx, phys, genomes: jax.Array, key) -> tuple[jax.Array, Outcome]:

@@ -117,6 +117,7 @@ def test_precompile_serves_the_later_call(caplog):
     np.testing.assert_allclose(y, np.cumsum(np.sin(np.arange(5.0))) * 3, rtol=1e-6)
 
 
+@pytest.mark.xla_opt   # evolve's chunk and evaluate's program give the same bits
 def test_evaluate_reproduces_recorded_fitness(tiny_result):
     r = tiny_result
     f = evaluate(TINY, r.best_population, r.best_trial_key)
