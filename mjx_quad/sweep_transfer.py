@@ -37,6 +37,11 @@ def transfer(sr: SweepResult, field: str, n: int = 4, engine: str = "native",
         raise ValueError(f"n must be a positive integer, got {n!r}")
     replay.check_engine(engine)
     values = list(sr.grid[field])
+    for r in sr.results:
+        for v in values:
+            if dataclasses.replace(r.config, **{field: v}).genome_size != r.config.genome_size:
+                raise ValueError(f"{field} changes the genome's size ({field}={v!r}): a champion "
+                                 "of one value cannot run at another")
     batched = _batched_means(sr, field, values, n) if engine == "mjx" else None
     out = np.zeros((len(sr.points), len(values)))
     for p in range(len(sr.points)):

@@ -235,6 +235,8 @@ def test_transfer_re_tries_each_points_champions_at_every_value(four_runs, tmp_p
     capsys.readouterr()
     assert cli.main(["transfer", str(tmp_path / "sw"), "--field", "pitch"]) == 2
     assert "not a field this sweep varies" in capsys.readouterr().err
+    with pytest.raises(ValueError, match="changes the genome's size"):
+        transfer(dataclasses.replace(sr, grid={"hidden": [TINY.hidden_size, 2]}), "hidden")
     # a summary without its runs (as examples/ keeps them) is named as such
     shutil.rmtree(tmp_path / "sw" / "runs")
     assert cli.main(["transfer", str(tmp_path / "sw"), "--field", "friction"]) == 2
