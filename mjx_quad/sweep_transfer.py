@@ -33,7 +33,7 @@ def transfer(sr: SweepResult, field: str, n: int = 4, engine: str = "native",
     champions with `field` set to each of the sweep's values of it."""
     if field not in sr.grid:
         raise ValueError(f"{field!r} is not a field this sweep varies: one of {sorted(sr.grid)}")
-    if not isinstance(n, int) or n < 1:
+    if isinstance(n, bool) or not isinstance(n, int) or n < 1:
         raise ValueError(f"n must be a positive integer, got {n!r}")
     replay.check_engine(engine)
     values = list(sr.grid[field])
