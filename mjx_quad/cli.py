@@ -357,9 +357,8 @@ def _gaits(args) -> int:
     sr = SweepResult.load(args.sweep_dir)
     rows = sweep_gaits(sr, args.engine, progress=lambda line: print(line, flush=True))
     census = point_census(sr, rows)
-    for c in census:
-        point = ", ".join(f"{k}={c[k]}" for k in sr.grid) or "base"
-        print(f"  {point}: {c['gaits']}; swing front/rear: hips {c['front_hip_swing']:.2f}/"
+    for p, c in enumerate(census):
+        print(f"  {sr.point_label(p)}: {c['gaits']}; swing front/rear: hips {c['front_hip_swing']:.2f}/"
               f"{c['rear_hip_swing']:.2f}, knees {c['front_knee_swing']:.2f}/"
               f"{c['rear_knee_swing']:.2f} rad; duty {c['front_duty']:.2f}/{c['rear_duty']:.2f}; "
               f"rear-led {c['rear_led']} of {c['runs']}")

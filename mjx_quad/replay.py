@@ -429,9 +429,8 @@ def _mjx_fn_for(cfg, record: bool):
         c = rollout.resolved(cfg, mx, genomes.shape[0])
         d0 = rollout.initial_data(c, mx, genomes.shape[0])
         trial = functools.partial(_mjx_trial, c, mx, phys, legs, record, d0)
-        flags = rollout.robot_flags(genomes) if c.impl == "jax" else None
         return jax.vmap(trial)(genomes, pert.qpos, pert.qvel, pert.friction_scale, pert.terrain,
-                               pert.steer, flags)
+                               pert.steer, rollout.robot_flags(c, genomes))
 
     return run
 

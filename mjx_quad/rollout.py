@@ -351,15 +351,16 @@ def simulate(cfg, mx, phys, genomes: jax.Array, pert: Perturbation) -> Outcome:
     batch = genomes.shape[0]
     cfg = resolved(cfg, mx, batch)
     d0 = initial_data(cfg, mx, batch)
-    flags = robot_flags(genomes) if cfg.impl == "jax" else None   # (MJX-Warp's Data is whole)
     return jax.vmap(functools.partial(_trial, cfg, mx, phys, d0))(
-        genomes, pert.qpos, pert.qvel, pert.friction_scale, pert.terrain, pert.steer, flags)
+        genomes, pert.qpos, pert.qvel, pert.friction_scale, pert.terrain, pert.steer,
+        robot_flags(cfg, genomes))
 
 
-def robot_flags(genomes: jax.Array) -> jax.Array:
+def robot_flags(cfg, genomes: jax.Array) -> jax.Array | None:
     """(batch,) bools batched as `genomes` is (per robot, and per run inside a sweep's vmap);
-    their values do not matter. For `batched_as`."""
-    return genomes[:, 0] == genomes[:, 0]
+    their values do not matter. For `batched_as`; None with MJX-Warp, whose Data is the whole
+    batch's."""
+    return genomes[:, 0] == genomes[:, 0] if cfg.impl == "jax" else None
 
 
 def batched_as(tree, flag):

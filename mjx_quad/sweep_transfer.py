@@ -37,48 +37,54 @@ def transfer(sr: SweepResult, field: str, n: int = 4, engine: str = "native",
         raise ValueError(f"n must be a positive integer, got {n!r}")
     replay.check_engine(engine)
     values = list(sr.grid[field])
-    for r in sr.results:
-        for v in values:
-            if dataclasses.replace(r.config, **{field: v}).genome_size != r.config.genome_size:
-                raise ValueError(f"{field} changes the genome's size ({field}={v!r}): a champion "
-                                 "of one value cannot run at another")
-    batched = _batched_means(sr, field, values, n) if engine == "mjx" else None
+    cfgs = {(i, j): dataclasses.replace(r.config, **{field: v})   # each champion at each value
+            for i, r in enumerate(sr.results) for j, v in enumerate(values)}
+    for (i, j), cfg in cfgs.items():
+        if cfg.genome_size != sr.results[i].config.genome_size:
+            raise ValueError(f"{field} changes the genome's size ({field}={values[j]!r}): a "
+                             "champion of one value cannot run at another")
+    cells = _batched_means(sr, cfgs, n) if engine == "mjx" else {}
+    perts: dict = {}
     out = np.zeros((len(sr.points), len(values)))
     for p in range(len(sr.points)):
         runs = [i for i, q in enumerate(sr.point_of_run) if q == p]
-        for j, v in enumerate(values):
-            if batched is not None:
-                out[p, j] = float(np.mean([batched[i, j] for i in runs]))
-                continue
-            cells = []
-            for r in (sr.results[i] for i in runs):
-                cfg = dataclasses.replace(r.config, **{field: v})
-                pert = analysis.perturbations(jax.random.PRNGKey(KEY), n, cfg.retrial_angle)
-                cells.append(replay.distances(cfg, r.best_genome, pert, engine=engine)[0])
-            out[p, j] = float(np.mean(cells))
+        if engine != "mjx":   # replayed point by point, so that progress shows as it goes
+            cells.update(_replayed_means(sr, {pair: c for pair, c in cfgs.items()
+                                              if pair[0] in runs}, n, engine, perts))
+        out[p] = [np.mean([cells[i, j] for i in runs]) for j in range(len(values))]
         if progress:
             progress(f"point {p + 1}/{len(sr.points)} ({sr.point_label(p)}): "
                      + " ".join(f"{x:+.2f}" for x in out[p]))
     return values, out
 
 
-def _batched_means(sr: SweepResult, field: str, values: list, n: int) -> np.ndarray:
-    """(runs, values): each run's champion's mean progress over `n` re-trials at each value, by
-    the sweep's vmapped re-trial program, each (champion, value) pair a run of it. Pairs whose
-    configs share a program (the values of an array field do) go in the same calls, in slices
-    of one size (the last padded) so that each program compiles once."""
+def _replayed_means(sr: SweepResult, cfgs: dict, n: int, engine: str, perts: dict) -> dict:
+    """{(run, value index): mean progress}: each champion replayed at each value on `engine`,
+    over the `n` perturbations of `KEY` (drawn once per re-trial angle, kept in `perts`)."""
+    out = {}
+    for (i, j), cfg in cfgs.items():
+        if cfg.retrial_angle not in perts:
+            perts[cfg.retrial_angle] = analysis.perturbations(jax.random.PRNGKey(KEY), n,
+                                                              cfg.retrial_angle)
+        d, _ = replay.distances(cfg, sr.results[i].best_genome, perts[cfg.retrial_angle],
+                                engine=engine)
+        out[i, j] = float(np.mean(d))
+    return out
+
+
+def _batched_means(sr: SweepResult, cfgs: dict, n: int) -> dict:
+    """{(run, value index): mean progress} by the sweep's vmapped re-trial program, each
+    (champion, value) pair a run of it. Pairs whose configs share a program (the values of an
+    array field do) go in the same calls, in slices of one size (the last padded) so that each
+    program compiles once."""
     from mjx_quad import sweep as sweep_mod
-    pairs = [(i, j) for i in range(len(sr.results)) for j in range(len(values))]
-    cfgs = {pair: dataclasses.replace(sr.results[pair[0]].config, **{field: values[pair[1]]})
-            for pair in pairs}
     groups: dict = {}
-    for pair in pairs:
-        groups.setdefault(sweep_mod.program_key(cfgs[pair]), []).append(pair)
-    out = np.zeros((len(sr.results), len(values)))
+    for pair, cfg in cfgs.items():
+        groups.setdefault(sweep_mod.program_key(cfg), []).append(pair)
+    out = {}
     size = max(1, MAX_TRIALS // n)
     for key, members in groups.items():
-        base = dataclasses.replace(key, retrials=n)
-        run = sweep_mod._retrial_program(base)
+        run = sweep_mod._retrial_program(dataclasses.replace(key, retrials=n))
         for s in range(0, len(members), size):
             part = members[s:s + size]
             padded = part + [part[-1]] * (min(size, len(members)) - len(part))
@@ -87,8 +93,8 @@ def _batched_means(sr: SweepResult, field: str, values: list, n: int) -> np.ndar
             keys = jnp.stack([jax.random.PRNGKey(KEY)] * len(padded))
             d = jax.device_get(run(*sweep_mod._retrial_inputs([cfgs[p] for p in padded],
                                                                genomes, keys)).distance)
-            for (i, j), row in zip(part, np.asarray(d)):
-                out[i, j] = float(np.mean(row))
+            for pair, row in zip(part, np.asarray(d)):
+                out[pair] = float(np.mean(row))
     return out
 
 
