@@ -27,6 +27,13 @@ def four_runs():
     return evolve_runs(run_configs(TINY, SEEDS, GRID), progress=None)
 
 
+def _two_points(runs, name: str) -> SweepResult:
+    """`four_runs` as the sweep they are: GRID's two frictions, two seeds each."""
+    return SweepResult(name=name, base=TINY, grid=GRID, seeds=SEEDS,
+                       points=[{"friction": 0.2}, {"friction": 0.5}], point_of_run=[0, 0, 1, 1],
+                       results=runs)
+
+
 def test_run_in_sweep_matches_evolve_alone(four_runs, tiny_result):
     # The batched program may round differently from the single run (XLA compiles another
     # shape; here friction is a batched array). On these short trials the difference stays at
@@ -81,9 +88,7 @@ def test_sharded_over_four_devices_equals_unsharded(four_runs):
 
 
 def test_sweep_result_round_trip_and_stats(four_runs, tmp_path):
-    sr = SweepResult(name="t", base=TINY, grid=GRID, seeds=SEEDS,
-                     points=[{"friction": 0.2}, {"friction": 0.5}], point_of_run=[0, 0, 1, 1],
-                     results=four_runs)
+    sr = _two_points(four_runs, "t")
     stats = sr.point_stats()
     assert [s["runs"] for s in stats] == [2, 2]
     m, ci = mean_ci95([four_runs[0].best_fitness, four_runs[1].best_fitness])
@@ -191,9 +196,7 @@ def test_figures_draw_a_two_field_grid_as_one_line_a_value(four_runs, tmp_path):
 
 def test_gait_census_of_a_saved_sweep(four_runs, tmp_path, capsys):
     from mjx_quad.sweep_gaits import champion_gait
-    sr = SweepResult(name="t", base=TINY, grid=GRID, seeds=SEEDS,
-                     points=[{"friction": 0.2}, {"friction": 0.5}], point_of_run=[0, 0, 1, 1],
-                     results=four_runs)
+    sr = _two_points(four_runs, "t")
     sr.save(tmp_path / "sw")
     assert cli.main(["gaits", str(tmp_path / "sw")]) == 0
     assert "friction=0.5: " in capsys.readouterr().out
@@ -216,9 +219,7 @@ def test_transfer_re_tries_each_points_champions_at_every_value(four_runs, tmp_p
     import jax
     from mjx_quad import analysis, replay
     from mjx_quad.sweep_transfer import KEY, transfer
-    sr = SweepResult(name="t", base=TINY, grid=GRID, seeds=SEEDS,
-                     points=[{"friction": 0.2}, {"friction": 0.5}], point_of_run=[0, 0, 1, 1],
-                     results=four_runs)
+    sr = _two_points(four_runs, "t")
     values, m = transfer(sr, "friction", n=2)
     assert values == [0.2, 0.5] and m.shape == (2, 2)
     # a point's own value: its champions' own re-trials
@@ -246,9 +247,7 @@ def test_transfer_re_tries_each_points_champions_at_every_value(four_runs, tmp_p
 def test_transfer_on_mjx_batches_every_pair_as_the_c_engine_replays_them(four_runs,
                                                                           monkeypatch):
     from mjx_quad import sweep_transfer
-    sr = SweepResult(name="t", base=TINY, grid=GRID, seeds=SEEDS,
-                     points=[{"friction": 0.2}, {"friction": 0.5}], point_of_run=[0, 0, 1, 1],
-                     results=four_runs)
+    sr = _two_points(four_runs, "t")
     # 8 (champion, value) pairs in slices of 3 runs: the last slice is padded
     monkeypatch.setattr(sweep_transfer, "MAX_TRIALS", 6)
     _, on_mjx = sweep_transfer.transfer(sr, "friction", n=2, engine="mjx")
@@ -258,9 +257,7 @@ def test_transfer_on_mjx_batches_every_pair_as_the_c_engine_replays_them(four_ru
 
 
 def test_sweeps_notebook_on_a_saved_sweep(four_runs, tmp_path):
-    sr = SweepResult(name="friction", base=TINY, grid=GRID, seeds=SEEDS,
-                     points=[{"friction": 0.2}, {"friction": 0.5}], point_of_run=[0, 0, 1, 1],
-                     results=four_runs)
+    sr = _two_points(four_runs, "friction")
     sr.save(tmp_path / "sw")
     env = {"MJX_QUAD_SWEEP_DIR": str(tmp_path / "sw"), "MJX_QUAD_OUT": str(tmp_path / "figs")}
     text, images = run_notebook("sweeps.ipynb", env, tmp_path)
