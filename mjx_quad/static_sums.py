@@ -31,16 +31,13 @@ patched and `INSTALLED` is False.
 
 from __future__ import annotations
 
-import os
-
 import jax
 import jax.numpy as jnp
 import numpy as np
 
 from mjx_quad import tracing
 
-TAKES_ENV = "MJX_QUAD_STATIC_TAKES"   # a benchmark knob: "1" turns `static_takes` on by default
-_state = tracing.Settings(on=False, takes=None)   # takes None: as TAKES_ENV says
+_state = tracing.Settings(on=False, takes=False)
 
 
 def static_sums(on: bool = True):
@@ -128,8 +125,8 @@ _mjx_transmission = None
 
 
 def static_takes(on: bool = True):
-    """Experimental, off everywhere unless `MJX_QUAD_STATIC_TAKES=1` (for an A/B on a GPU:
-    `benchmarks/profile_step.py`'s `takes` variant, or a whole run with the variable): inside this context and `static_sums()`, MJX's scans take each group's rows with
+    """Experimental, off everywhere (for an A/B on a GPU: `benchmarks/profile_step.py`'s `takes`
+    variant): inside this context and `static_sums()`, MJX's scans take each group's rows with
     static slices and one concatenation, not a gather of constant indices (on a GPU its own
     kernel in each stage). The same rows; XLA may fuse around them differently, so a value can
     change by rounding (CPU: `subtree_com` by 2e-9, a step's positions, velocities and
@@ -140,19 +137,9 @@ def static_takes(on: bool = True):
 def take(obj, idx: np.ndarray):
     """MJX's `scan._take` (rows `idx` of each leaf, indices wrapping); with `static_takes` on,
     slices of consecutive runs of `idx`, concatenated."""
-    if not (_state.on and _takes()) or isinstance(obj, np.ndarray):
+    if not (_state.on and _state.takes) or isinstance(obj, np.ndarray):
         return _mjx_take(obj, idx)
     return jax.tree_util.tree_map(lambda x: _rows(x, idx), obj)
-
-
-def _takes() -> bool:
-    """`static_takes` as set, else as `MJX_QUAD_STATIC_TAKES` says (read at trace time)."""
-    if _state.takes is not None:
-        return _state.takes
-    raw = os.environ.get(TAKES_ENV, "").strip()
-    if raw not in ("", "0", "1"):
-        raise ValueError(f"{TAKES_ENV}={raw!r}: use 0 or 1")
-    return raw == "1"
 
 
 _mjx_take = None

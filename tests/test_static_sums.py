@@ -254,19 +254,3 @@ def test_static_takes_are_mjx_takes(states):
     for k in ("qpos", "qvel", "qacc"):
         u, v = np.asarray(getattr(a, k)), np.asarray(getattr(b, k))
         np.testing.assert_allclose(v, u, rtol=1e-6, atol=1e-6 * np.abs(u).max())
-
-
-def test_static_takes_knob(monkeypatch):
-    """`MJX_QUAD_STATIC_TAKES=1` turns `static_takes` on for a whole run (a GPU A/B); the context
-    still decides where it is used; a bad value is named."""
-    x, idx = jnp.arange(12.0).reshape(6, 2), np.array([4, 5, 0])
-    gathers = lambda: str(jax.make_jaxpr(lambda v: static_sums.take(v, idx))(x)).count(" gather[")
-    with static_sums.static_sums():
-        assert gathers() == 1
-        monkeypatch.setenv(static_sums.TAKES_ENV, "1")
-        assert gathers() == 0
-        with static_sums.static_takes(False):
-            assert gathers() == 1
-        monkeypatch.setenv(static_sums.TAKES_ENV, "yes")
-        with pytest.raises(ValueError, match="MJX_QUAD_STATIC_TAKES='yes'"):
-            gathers()
