@@ -15,8 +15,8 @@ and 76 constraint rows (padded to powers of two, 16 and 128) stay in registers:
 - `update_gradient` replaces `solver._update_gradient` alone (for MJX's zoom search, or
   `fused_newton="gradient"`): 199 kernels a step, 1.23x at batch 30.
 - `solve_mass` replaces the smooth stage's dense `factor_m` + `solve_m` (a library Cholesky and
-  two triangular solves, about 12 kernels) in either mode: one kernel. Predicted about 1.07x at
-  batch 30 (11 fewer kernels of about 2.9 us); not yet measured on a GPU.
+  two triangular solves, about 12 kernels) in either mode: one kernel. 1.08x a step at batch 30
+  (0.438 -> 0.406 ms, H200, RESULTS.md session 13).
 
 The same arithmetic as MJX's in float32 (the Cholesky is right-looking over the lower triangle,
 MJX's reads the upper), so a step agrees with MJX's to rounding (about 1e-5 of the largest
