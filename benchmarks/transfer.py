@@ -5,9 +5,13 @@ compiles), robot-steps per second, and the row each gives.
 
     python benchmarks/transfer.py examples/walk-h100-seed3 --field pitch \\
         --values -0.3 -0.2 -0.1 0 0.1 0.2 --retrials 4
+
+`--champions C` makes the point C runs of that walker (seeds 0 .. C-1), as a sweep's point has
+one champion a seed: the C engine then replays them in lockstep.
 """
 
 import argparse
+import dataclasses
 import sys
 import time
 from pathlib import Path
@@ -29,14 +33,18 @@ def main():
     ap.add_argument("--values", type=float, nargs="+", default=[-0.3, -0.2, -0.1, 0.0, 0.1, 0.2])
     ap.add_argument("--retrials", type=int, default=4)
     ap.add_argument("--engines", nargs="+", default=["native", "mjx"])
+    ap.add_argument("--champions", type=int, default=1, help="runs of the walker in the point")
     a = ap.parse_args()
     r = Result.load(a.result)
     own = getattr(r.config, a.field)
-    sr = SweepResult(name="one", base=r.config, grid={a.field: a.values}, seeds=[r.config.seed],
-                     points=[{a.field: own}], point_of_run=[0], results=[r])
-    steps = len(a.values) * a.retrials * r.config.steps
+    runs = [dataclasses.replace(r, config=dataclasses.replace(r.config, seed=s))
+            for s in range(a.champions)] if a.champions > 1 else [r]
+    sr = SweepResult(name="one", base=r.config, grid={a.field: a.values},
+                     seeds=[x.config.seed for x in runs], points=[{a.field: own}],
+                     point_of_run=[0] * len(runs), results=runs)
+    steps = len(runs) * len(a.values) * a.retrials * r.config.steps
     print(f"{jax.devices()[0].device_kind}: {a.result}, {a.field} = {a.values}, "
-          f"{a.retrials} re-trials, {steps:,} robot-steps\n")
+          f"{len(runs)} champion(s), {a.retrials} re-trials, {steps:,} robot-steps\n")
     print("| engine | wall (s) | robot-steps/s | row |\n|---|---|---|---|")
     for engine in a.engines:
         t0 = time.perf_counter()

@@ -189,16 +189,28 @@ def replay(cfg, genome, engine: str = "native", perturb: rollout.Perturbation | 
 def distances(cfg, genome, pert: rollout.Perturbation, engine: str = "native",
               physics: body.Physics | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Distance (K,) and unstable flag (K,) of `genome` on K trials perturbed by `pert`
-    (fields with a leading (K,) axis, as from `rollout.sample_perturbation`). The distance is
+    (fields with a leading (K,) axis, as from `rollout.sample_perturbation`). `genome` is one
+    genome for all K trials, or (K, G), one a trial (its legs fixed: not with `leg_choices`,
+    whose genomes `morphology.fixed` resolves one at a time). The distance is
     the task's progress, as `rollout.Outcome.distance`: in a turn task, radians turned as
     commanded; in a steer task, metres along the commanded bearing (times the mean facing, with
     `Config.facing`)."""
     check_engine(engine)
-    cfg, genome = morphology.fixed(cfg, _check_genome(cfg, genome))
-    phys = body.physics_from_config(cfg) if physics is None else physics
     k = np.asarray(pert.friction_scale).reshape(-1).shape[0]
+    genome = np.asarray(genome, np.float32)
+    if genome.ndim == 2:
+        if cfg.leg_choices is not None:
+            raise ValueError("one genome a trial needs the legs fixed: resolve each genome with "
+                             "morphology.fixed, and group the trials by its config")
+        if genome.shape != (k, cfg.genome_size):
+            raise ValueError(f"genomes must have shape ({k}, {cfg.genome_size}), one for each "
+                             f"of the {k} trials; got {genome.shape}")
+        genomes = genome
+    else:
+        cfg, genome = morphology.fixed(cfg, _check_genome(cfg, genome))
+        genomes = np.broadcast_to(genome, (k, genome.shape[0]))
+    phys = body.physics_from_config(cfg) if physics is None else physics
     pert = _batched(pert, k)
-    genomes = np.broadcast_to(genome, (k, genome.shape[0]))
     if engine == "native":
         rec = _native(cfg, genomes, pert, phys, record=False)
     else:

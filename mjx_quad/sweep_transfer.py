@@ -5,10 +5,11 @@ alternate slopes"); this measures it, for pitch or any other field a sweep varie
 
 Every champion gets the same `n` perturbed re-trials (joint angles and velocities N(0,
 `Config.retrial_angle`), one key for all) at each value. A cell is the mean progress over a
-source point's champions and their re-trials. On the C engine (the default) each champion and
-value is replayed on its own; on MJX every (champion, value) pair is one run of the sweep's
-vmapped re-trial program, so a whole sweep's transfer is a few batched calls, the way a GPU
-wants it.
+source point's champions and their re-trials. On the C engine (the default) the pairs whose
+configs differ only in their seed are replayed in lockstep, up to `NATIVE_TRIALS` trials at a
+time with one policy call a step for all (the same numbers as one champion at a time, about 4x
+faster on a CPU); on MJX every (champion, value) pair is one run of the sweep's vmapped re-trial
+program, so a whole sweep's transfer is a few batched calls, the way a GPU wants it.
 """
 
 from __future__ import annotations
@@ -20,11 +21,13 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from mjx_quad import analysis, replay
+from mjx_quad import analysis, morphology, replay
 from mjx_quad.sweep_result import SweepResult
 
 KEY = 7919   # the re-trials' key: the same perturbations for every champion and value
 MAX_TRIALS = 4096   # robots in one call of the batched MJX program
+NATIVE_TRIALS = 64  # C-engine trials in one lockstep replay (2 cores: 6,400 robot-steps/s at 4,
+                    # 28,900 at 48, 25,300 at 192)
 
 
 def transfer(sr: SweepResult, field: str, n: int = 4, engine: str = "native",
@@ -43,14 +46,11 @@ def transfer(sr: SweepResult, field: str, n: int = 4, engine: str = "native",
         if cfg.genome_size != sr.results[i].config.genome_size:
             raise ValueError(f"{field} changes the genome's size ({field}={values[j]!r}): a "
                              "champion of one value cannot run at another")
-    cells = _batched_means(sr, cfgs, n) if engine == "mjx" else {}
-    perts: dict = {}
+    cells = (_batched_means(sr, cfgs, n) if engine == "mjx"
+             else _replayed_means(sr, cfgs, n, progress))
     out = np.zeros((len(sr.points), len(values)))
     for p in range(len(sr.points)):
         runs = [i for i, q in enumerate(sr.point_of_run) if q == p]
-        if engine != "mjx":   # replayed point by point, so that progress shows as it goes
-            cells.update(_replayed_means(sr, {pair: c for pair, c in cfgs.items()
-                                              if pair[0] in runs}, n, engine, perts))
         out[p] = [np.mean([cells[i, j] for i in runs]) for j in range(len(values))]
         if progress:
             progress(f"point {p + 1}/{len(sr.points)} ({sr.point_label(p)}): "
@@ -58,17 +58,32 @@ def transfer(sr: SweepResult, field: str, n: int = 4, engine: str = "native",
     return values, out
 
 
-def _replayed_means(sr: SweepResult, cfgs: dict, n: int, engine: str, perts: dict) -> dict:
-    """{(run, value index): mean progress}: each champion replayed at each value on `engine`,
-    over the `n` perturbations of `KEY` (drawn once per re-trial angle, kept in `perts`)."""
-    out = {}
-    for (i, j), cfg in cfgs.items():
+def _replayed_means(sr: SweepResult, cfgs: dict, n: int, progress=None) -> dict:
+    """{(run, value index): mean progress}: each champion replayed at each value on the C engine,
+    over the `n` perturbations of `KEY`. Pairs whose configs (legs resolved) differ only in the
+    seed share lockstep replays of up to `NATIVE_TRIALS` trials; a trial's numbers do not depend
+    on the others beside it (each has its own MjData, and the policy is elementwise per robot)."""
+    groups: dict = {}
+    for pair, cfg in cfgs.items():
+        c, g = morphology.fixed(cfg, sr.results[pair[0]].best_genome)
+        groups.setdefault(dataclasses.replace(c, seed=0), []).append((pair, g))
+    size, done, out, perts = max(1, NATIVE_TRIALS // n), 0, {}, {}
+    for cfg, members in groups.items():
         if cfg.retrial_angle not in perts:
             perts[cfg.retrial_angle] = analysis.perturbations(jax.random.PRNGKey(KEY), n,
                                                               cfg.retrial_angle)
-        d, _ = replay.distances(cfg, sr.results[i].best_genome, perts[cfg.retrial_angle],
-                                engine=engine)
-        out[i, j] = float(np.mean(d))
+        for s in range(0, len(members), size):
+            part = members[s:s + size]
+            genomes = np.repeat(np.stack([np.asarray(g, np.float32) for _, g in part]), n, axis=0)
+            pert = jax.tree_util.tree_map(   # champion-major: trial k * n + r has perturbation r
+                lambda a: np.tile(a, (len(part),) + (1,) * (np.ndim(a) - 1)),
+                perts[cfg.retrial_angle])
+            d, _ = replay.distances(cfg, genomes, pert, engine="native")
+            for k, (pair, _) in enumerate(part):
+                out[pair] = float(np.mean(d[k * n:(k + 1) * n]))
+            done += len(part)
+            if progress:
+                progress(f"replayed {done}/{len(cfgs)} champion-values")
     return out
 
 

@@ -107,6 +107,22 @@ def test_engines_agree_over_perturbed_retrials(tiny_result):
     assert np.ptp(d) == 0
 
 
+def test_one_genome_a_trial_is_each_genome_replayed_alone(tiny_result):
+    """(K, G) genomes, one a trial (the transfer's lockstep replays): on the C engine each
+    trial's numbers are those of its genome replayed alone, to the bit."""
+    g = tiny_result.best_genome.copy()
+    quick = g.copy()
+    quick[:TINY.num_weights] *= 3.0
+    pert = analysis.perturbations(jax.random.PRNGKey(2), 4, 0.1)
+    d, _ = replay.distances(TINY, np.stack([g, quick, g, quick]), pert)
+    alone = {k: replay.distances(TINY, h, pert)[0] for k, h in (("g", g), ("quick", quick))}
+    np.testing.assert_array_equal(d, [alone["g"][0], alone["quick"][1], alone["g"][2],
+                                      alone["quick"][3]])
+    assert d[0] != d[1]
+    with pytest.raises(ValueError, match=r"genomes must have shape \(4, "):
+        replay.distances(TINY, np.stack([g, g]), pert)
+
+
 def test_period_experiment_factor_one_is_the_genome(tiny_result):
     g = tiny_result.best_genome
     d = analysis.period_experiment(TINY, g, factors=(0.5, 1.0, 2.0), n=3)
