@@ -35,6 +35,8 @@ def main():
     ap.add_argument("--engines", nargs="+", default=["native", "mjx"])
     ap.add_argument("--champions", type=int, default=1, help="runs of the walker in the point")
     a = ap.parse_args()
+    if a.champions < 1:
+        ap.error(f"--champions must be at least 1, got {a.champions}")
     r = Result.load(a.result)
     own = getattr(r.config, a.field)
     runs = [dataclasses.replace(r, config=dataclasses.replace(r.config, seed=s))

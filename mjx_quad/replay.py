@@ -198,6 +198,9 @@ def distances(cfg, genome, pert: rollout.Perturbation, engine: str = "native",
     check_engine(engine)
     k = np.asarray(pert.friction_scale).reshape(-1).shape[0]
     genome = np.asarray(genome, np.float32)
+    if genome.ndim not in (1, 2):
+        raise ValueError(f"genome must have shape ({cfg.genome_size},), or ({k}, "
+                         f"{cfg.genome_size}) for one a trial; got {genome.shape}")
     if genome.ndim == 2:
         if cfg.leg_choices is not None:
             raise ValueError("one genome a trial needs the legs fixed: resolve each genome with "

@@ -7,9 +7,10 @@ Every champion gets the same `n` perturbed re-trials (joint angles and velocitie
 `Config.retrial_angle`), one key for all) at each value. A cell is the mean progress over a
 source point's champions and their re-trials. On the C engine (the default) the pairs whose
 configs differ only in their seed are replayed in lockstep, up to `NATIVE_TRIALS` trials at a
-time with one policy call a step for all (the same numbers as one champion at a time, about 4x
-faster on a CPU); on MJX every (champion, value) pair is one run of the sweep's vmapped re-trial
-program, so a whole sweep's transfer is a few batched calls, the way a GPU wants it.
+time with one policy call a step for all (the same numbers as one champion at a time, 3.3x
+faster on two CPU cores); on MJX every (champion, value) pair is one run of the sweep's
+vmapped re-trial program, so a whole sweep's transfer is a few batched calls, the way a GPU
+wants it.
 """
 
 from __future__ import annotations

@@ -119,8 +119,14 @@ def test_one_genome_a_trial_is_each_genome_replayed_alone(tiny_result):
     np.testing.assert_array_equal(d, [alone["g"][0], alone["quick"][1], alone["g"][2],
                                       alone["quick"][3]])
     assert d[0] != d[1]
+    # in a larger lockstep replay (8 trials: the transfer's champion-major layout) the same bits
+    tiled = jax.tree_util.tree_map(lambda a: np.tile(a, (2,) + (1,) * (np.ndim(a) - 1)), pert)
+    d8, _ = replay.distances(TINY, np.repeat(np.stack([g, quick]), 4, axis=0), tiled)
+    np.testing.assert_array_equal(d8, np.concatenate([alone["g"], alone["quick"]]))
     with pytest.raises(ValueError, match=r"genomes must have shape \(4, "):
         replay.distances(TINY, np.stack([g, g]), pert)
+    with pytest.raises(ValueError, match="for one a trial"):
+        replay.distances(TINY, np.zeros((4, 1, TINY.genome_size)), pert)
 
 
 def test_period_experiment_factor_one_is_the_genome(tiny_result):
