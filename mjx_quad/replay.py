@@ -173,11 +173,33 @@ def replay(cfg, genome, engine: str = "native", perturb: rollout.Perturbation | 
         rec = _native(cfg, genome, pert, phys, record=True)
     else:
         rec = jax.device_get(_mjx_fn(cfg, True)(phys, jnp.asarray(genome), pert))
-    rec = {k: np.asarray(v)[0] for k, v in rec.items()}
-    ground = (_ground(pert.terrain[0], phys.rough_height) if cfg.terrain == "rough" else None)
+    return _trajectory(cfg, engine, phys, pert, rec, 0)
+
+
+def native_replays(cfg, genomes) -> list[Trajectory]:
+    """`replay` of each of (K, G) genomes (legs fixed: not with `leg_choices`), unperturbed, on
+    the C engine, stepped in lockstep with one policy call a step for all: each trajectory is
+    the one `replay(cfg, genomes[k])` records, to the bit (a trial has its own MjData, and the
+    policy is elementwise per robot)."""
+    if cfg.leg_choices is not None:
+        raise ValueError("native_replays needs the legs fixed: resolve each genome with "
+                         "morphology.fixed, and group the genomes by its config")
+    g = np.asarray(genomes, np.float32)
+    if g.ndim != 2 or g.shape[1] != cfg.genome_size:
+        raise ValueError(f"genomes must have shape (K, {cfg.genome_size}); got {g.shape}")
+    phys = body.physics_from_config(cfg)
+    pert = _batched(None, len(g))
+    rec = _native(cfg, g, pert, phys, record=True)
+    return [_trajectory(cfg, "native", phys, pert, rec, k) for k in range(len(g))]
+
+
+def _trajectory(cfg, engine, phys, pert, rec: dict, k: int) -> Trajectory:
+    """Trial `k` of a record (arrays with a leading trial axis) as a Trajectory."""
+    rec = {n: np.asarray(v)[k] for n, v in rec.items()}
+    ground = (_ground(pert.terrain[k], phys.rough_height) if cfg.terrain == "rough" else None)
     rec.pop("turn")   # Trajectory.turn and .mean_facing have them from the record
     rec.pop("facing")
-    steer = float(pert.steer[0]) if cfg.steered else None
+    steer = float(pert.steer[k]) if cfg.steered else None
     return Trajectory(engine=engine, time=np.arange(cfg.steps) * TIMESTEP, ground=ground,
                       steer=steer, bearing=cfg.bearing if cfg.task == "steer" else None,
                       facing=cfg.task == "steer" and cfg.facing,

@@ -2,17 +2,19 @@
 experiment: down steep hills a "wheel barrow" (front legs held out in front, knees straight,
 only the hind legs walking), up hill the opposite, more bounding at higher joint strengths.
 
-Each run's champion is re-played once, unperturbed, on an engine (the C engine by default); the
-steady part of the trial (after the first quarter) gives its gait class (`analysis.gaits_of`),
-each foot's duty (the share of the time it is down, its contacts cleaned of chatter as the class
-is found) and each leg's swing (the standard deviation of its hip and knee angles, rad). Per
-point: a census of the classes and the front legs' swing and duty against the rear legs'.
+Each run's champion is re-played once, unperturbed, on an engine (the C engine by default, the
+champions of a point side by side in lockstep); the steady part of the trial (after the first
+quarter) gives its gait class (`analysis.gaits_of`), each foot's duty (the share of the time it
+is down, its contacts cleaned of chatter as the class is found) and each leg's swing (the
+standard deviation of its hip and knee angles, rad). Per point: a census of the classes and the
+front legs' swing and duty against the rear legs'.
 """
 
 from __future__ import annotations
 
 import collections
 import csv
+import dataclasses
 from pathlib import Path
 
 import numpy as np
@@ -22,13 +24,17 @@ from mjx_quad.body import LEGS
 from mjx_quad.sweep_result import SweepResult
 
 SKIP = 0.25   # the share of the trial dropped before its steady part, as gait.classify's skip
+NATIVE_BATCH = 32   # champions replayed in lockstep on the C engine (each trial recorded)
 
 
 def champion_gait(cfg, genome, engine: str = "native") -> dict:
     """Gait, per-leg swing and duty, and progress of one genome's unperturbed trial (a genome
     with co-evolved legs on the legs it chose)."""
     cfg, genome = morphology.fixed(cfg, genome)
-    traj = replay.replay(cfg, genome, engine=engine)
+    return _gait_of(cfg, replay.replay(cfg, genome, engine=engine))
+
+
+def _gait_of(cfg, traj) -> dict:
     steady = slice(int(SKIP * len(traj.time)), None)
     angles = traj.joint_pos[steady].reshape(-1, len(LEGS), 2)    # (T, leg, hip/knee)
     swing = angles.std(0)
@@ -47,11 +53,25 @@ def _front_rear(row: dict, what: str) -> tuple[float, float]:
 
 
 def sweep_gaits(sr: SweepResult, engine: str = "native", progress=None) -> list[dict]:
-    """One row a run: its point's fields, seed, and its champion's `champion_gait`."""
+    """One row a run: its point's fields, seed, and its champion's `champion_gait`. On the C
+    engine the champions whose configs (legs resolved) differ only in the seed are replayed in
+    lockstep, `NATIVE_BATCH` at a time (`replay.native_replays`: the same trajectories)."""
+    replay.check_engine(engine)
+    gaits: dict = {}
+    if engine == "native":
+        groups: dict = {}
+        for i, r in enumerate(sr.results):
+            c, g = morphology.fixed(r.config, r.best_genome)
+            groups.setdefault(dataclasses.replace(c, seed=0), []).append((i, g))
+        for cfg, members in groups.items():
+            for s in range(0, len(members), NATIVE_BATCH):
+                part = members[s:s + NATIVE_BATCH]
+                trajs = replay.native_replays(cfg, np.stack([g for _, g in part]))
+                gaits.update({i: _gait_of(cfg, t) for (i, _), t in zip(part, trajs)})
     rows = []
     for i, r in enumerate(sr.results):
-        row = {"run": i, **sr.points[sr.point_of_run[i]], "seed": r.config.seed,
-               **champion_gait(r.config, r.best_genome, engine)}
+        gait = gaits[i] if i in gaits else champion_gait(r.config, r.best_genome, engine)
+        row = {"run": i, **sr.points[sr.point_of_run[i]], "seed": r.config.seed, **gait}
         rows.append(row)
         if progress:
             progress(f"run {i + 1}/{len(sr.results)}: {row['gait']}, {row['distance']:+.2f}")

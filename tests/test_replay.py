@@ -129,6 +129,23 @@ def test_one_genome_a_trial_is_each_genome_replayed_alone(tiny_result):
         replay.distances(TINY, np.zeros((4, 1, TINY.genome_size)), pert)
 
 
+def test_native_replays_are_each_genomes_replay(tiny_result):
+    """`native_replays` (the gait census's lockstep) records each genome's unperturbed trial as
+    `replay` does alone, to the bit."""
+    g = tiny_result.best_genome.copy()
+    quick = g.copy()
+    quick[:TINY.num_weights] *= 3.0
+    trajs = replay.native_replays(TINY, np.stack([quick, g]))
+    for t, h in zip(trajs, (quick, g)):
+        alone = replay.replay(TINY, h)
+        for name in ("qpos", "qvel", "outputs", "contacts", "final_qpos"):
+            np.testing.assert_array_equal(getattr(t, name), getattr(alone, name))
+        assert t.distance == alone.distance
+    assert trajs[0].distance != trajs[1].distance
+    with pytest.raises(ValueError, match="genomes must have shape"):
+        replay.native_replays(TINY, g)
+
+
 def test_period_experiment_factor_one_is_the_genome(tiny_result):
     g = tiny_result.best_genome
     d = analysis.period_experiment(TINY, g, factors=(0.5, 1.0, 2.0), n=3)

@@ -207,6 +207,11 @@ def test_gait_census_of_a_saved_sweep(four_runs, tmp_path, capsys):
     # its fitness was its distance squared (MJX), here replayed on the C engine
     assert float(row["distance"]) == pytest.approx(np.sqrt(four_runs[0].best_fitness), abs=2e-3)
     assert all(0 <= float(row[f"{leg}_duty"]) <= 1 for leg in ("fl", "fr", "rl", "rr"))
+    # the lockstep replays give each champion's own row, to the bit
+    from mjx_quad.sweep_gaits import sweep_gaits
+    for row, r in zip(sweep_gaits(sr), sr.results):
+        assert {k: row[k] for k in row if k not in ("run", "seed", "friction")} == \
+            champion_gait(r.config, r.best_genome)
     # a genome whose networks are silent holds its joints: no swing
     still = np.array(four_runs[0].best_genome)
     still[:TINY.num_weights] = 0.0
