@@ -123,25 +123,43 @@ def write_csv(sr: SweepResult, field: str, values, matrix, path) -> Path:
     return path
 
 
+def panels(sr: SweepResult, field: str) -> list[tuple[str, list[int]]]:
+    """(label, points) for each combination of the sweep's other fields (one panel of the heat
+    map each: a column's best is only meaningful among points that share them)."""
+    out: dict = {}
+    for p, point in enumerate(sr.points):
+        rest = ", ".join(f"{k}={v}" for k, v in point.items() if k != field)
+        out.setdefault(rest, []).append(p)
+    return list(out.items())
+
+
 def figure(sr: SweepResult, field: str, values, matrix, path) -> Path:
     """A heat map: source points down, target values across, each cell's mean progress; the
-    best cell of each column framed."""
+    best cell of each column framed. With other swept fields, one panel (its own colour scale
+    and framing) for each combination of them."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    fig, ax = plt.subplots(figsize=(1.2 * len(values) + 3, 0.45 * len(matrix) + 1.8))
-    im = ax.imshow(matrix, cmap="viridis", aspect="auto")
-    for (i, j), x in np.ndenumerate(matrix):
-        ax.text(j, i, f"{x:.2f}", ha="center", va="center", fontsize=7,
-                color="white" if x < matrix.mean() else "black")
-    for j, i in enumerate(matrix.argmax(0)):   # each value's best champions, framed
-        ax.add_patch(plt.Rectangle((j - 0.5, i - 0.5), 1, 1, fill=False, color="red", lw=1.5))
-    ax.set_xticks(range(len(values)), [str(v) for v in values])
-    ax.set_yticks(range(len(matrix)), [sr.point_label(p) for p in range(len(matrix))], fontsize=7)
-    ax.set_xlabel(f"{field} of the re-trials")
-    ax.set_ylabel("champions evolved at")
-    fig.colorbar(im, ax=ax, label="mean re-trial progress")
-    ax.set_title(f"{sr.name}: champions re-tried at each {field}")
+    groups = panels(sr, field)
+    rows = [len(points) for _, points in groups]
+    fig, axes = plt.subplots(len(groups), 1, squeeze=False,
+                             figsize=(1.2 * len(values) + 3, 0.45 * sum(rows) + 1.5 * len(groups)),
+                             gridspec_kw={"height_ratios": rows})
+    for ax, (rest, points) in zip(axes[:, 0], groups):
+        m = np.asarray(matrix)[points]
+        im = ax.imshow(m, cmap="viridis", aspect="auto")
+        for (i, j), x in np.ndenumerate(m):
+            ax.text(j, i, f"{x:.2f}", ha="center", va="center", fontsize=7,
+                    color="white" if x < m.mean() else "black")
+        for j, i in enumerate(m.argmax(0)):   # each value's best champions, framed
+            ax.add_patch(plt.Rectangle((j - 0.5, i - 0.5), 1, 1, fill=False, color="red", lw=1.5))
+        ax.set_xticks(range(len(values)), [str(v) for v in values])
+        ax.set_yticks(range(len(points)), [f"{field}={sr.points[p][field]}" if len(groups) > 1
+                                           else sr.point_label(p) for p in points], fontsize=7)
+        ax.set_ylabel("champions evolved at")
+        fig.colorbar(im, ax=ax, label="mean re-trial progress")
+        ax.set_title(f"{sr.name}: champions re-tried at each {field}" + (f" ({rest})" if rest else ""))
+    axes[-1, 0].set_xlabel(f"{field} of the re-trials")
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)

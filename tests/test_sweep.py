@@ -238,6 +238,13 @@ def test_transfer_re_tries_each_points_champions_at_every_value(four_runs, tmp_p
     assert (tmp_path / "sw" / "transfer_friction.png").stat().st_size > 10_000
     lines = (tmp_path / "sw" / "transfer_friction.csv").read_text().splitlines()
     assert lines[0] == "point,friction=0.2,friction=0.5" and len(lines) == 3
+    # with another swept field the heat map has a panel for each of its values
+    from mjx_quad.sweep_transfer import figure, panels
+    assert panels(sr, "friction") == [("", [0, 1])]
+    both = dataclasses.replace(sr, points=[{"friction": 0.2, "pitch": 0.0},
+                                           {"friction": 0.5, "pitch": 0.1}])
+    assert panels(both, "friction") == [("pitch=0.0", [0]), ("pitch=0.1", [1])]
+    assert figure(both, "friction", values, m, tmp_path / "two.png").stat().st_size > 10_000
     capsys.readouterr()
     assert cli.main(["transfer", str(tmp_path / "sw"), "--field", "pitch"]) == 2
     assert "not a field this sweep varies" in capsys.readouterr().err
