@@ -70,8 +70,9 @@ def _parser() -> argparse.ArgumentParser:
     t.add_argument("--field", required=True, help="a field the sweep varies, e.g. pitch")
     t.add_argument("--retrials", type=int, default=4, help="perturbed re-trials of each champion "
                    "at each value")
-    t.add_argument("--engine", default="native", help="native (default: the C engine, one replay "
-                   "at a time) or mjx (every champion and value in batched calls; for a GPU)")
+    t.add_argument("--engine", default="native", help="native (default: the C engine, replays "
+                   "side by side in lockstep) or mjx (every champion and value in batched calls; "
+                   "for a GPU)")
     r = sub.add_parser("render", help="write a video (MP4 or GIF) of the best genome walking")
     r.add_argument("result")
     r.add_argument("-o", "--out", default="walker.mp4", help="video file, .mp4 or .gif")

@@ -181,12 +181,7 @@ def native_replays(cfg, genomes) -> list[Trajectory]:
     the C engine, stepped in lockstep with one policy call a step for all: each trajectory is
     the one `replay(cfg, genomes[k])` records, to the bit (a trial has its own MjData, and the
     policy is elementwise per robot)."""
-    if cfg.leg_choices is not None:
-        raise ValueError("native_replays needs the legs fixed: resolve each genome with "
-                         "morphology.fixed, and group the genomes by its config")
-    g = np.asarray(genomes, np.float32)
-    if g.ndim != 2 or g.shape[1] != cfg.genome_size:
-        raise ValueError(f"genomes must have shape (K, {cfg.genome_size}); got {g.shape}")
+    g = _check_genomes(cfg, genomes)
     phys = body.physics_from_config(cfg)
     pert = _batched(None, len(g))
     rec = _native(cfg, g, pert, phys, record=True)
@@ -224,13 +219,7 @@ def distances(cfg, genome, pert: rollout.Perturbation, engine: str = "native",
         raise ValueError(f"genome must have shape ({cfg.genome_size},), or ({k}, "
                          f"{cfg.genome_size}) for one a trial; got {genome.shape}")
     if genome.ndim == 2:
-        if cfg.leg_choices is not None:
-            raise ValueError("one genome a trial needs the legs fixed: resolve each genome with "
-                             "morphology.fixed, and group the trials by its config")
-        if genome.shape != (k, cfg.genome_size):
-            raise ValueError(f"genomes must have shape ({k}, {cfg.genome_size}), one for each "
-                             f"of the {k} trials; got {genome.shape}")
-        genomes = genome
+        genomes = _check_genomes(cfg, genome, k)
     else:
         cfg, genome = morphology.fixed(cfg, _check_genome(cfg, genome))
         genomes = np.broadcast_to(genome, (k, genome.shape[0]))
@@ -265,6 +254,30 @@ def _check_genome(cfg, genome) -> np.ndarray:
     if g.shape != (cfg.genome_size,):
         raise ValueError(f"genome must have shape ({cfg.genome_size},) for this config; got {g.shape}")
     return g
+
+
+def _check_genomes(cfg, genomes, k: int | None = None) -> np.ndarray:
+    """(K, G) genomes, one a trial (K = `k` when given), of a config whose legs are fixed."""
+    if cfg.leg_choices is not None:
+        raise ValueError("one genome a trial needs the legs fixed: resolve each genome with "
+                         "morphology.fixed, and group the trials by its config")
+    g = np.asarray(genomes, np.float32)
+    if g.ndim != 2 or g.shape[1] != cfg.genome_size or (k is not None and g.shape[0] != k):
+        raise ValueError(f"genomes must have shape ({'K' if k is None else k}, "
+                         f"{cfg.genome_size}), one a trial; got {g.shape}")
+    return g
+
+
+def lockstep_slices(items, size: int) -> list[tuple]:
+    """[(config, [(key, genome), ...])]: `(key, cfg, genome)` items grouped by their config
+    with the legs resolved (`morphology.fixed`) and the seed set aside, so that the C engine can
+    step each group's trials side by side, in slices of at most `size`."""
+    groups: dict = {}
+    for key, cfg, genome in items:
+        c, g = morphology.fixed(cfg, genome)
+        groups.setdefault(dataclasses.replace(c, seed=0), []).append((key, g))
+    return [(c, members[s:s + size]) for c, members in groups.items()
+            for s in range(0, len(members), size)]
 
 
 # ---- policy, shared by both engines -----------------------------------------------------------

@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import collections
 import csv
-import dataclasses
 from pathlib import Path
 
 import numpy as np
@@ -59,15 +58,10 @@ def sweep_gaits(sr: SweepResult, engine: str = "native", progress=None) -> list[
     replay.check_engine(engine)
     gaits: dict = {}
     if engine == "native":
-        groups: dict = {}
-        for i, r in enumerate(sr.results):
-            c, g = morphology.fixed(r.config, r.best_genome)
-            groups.setdefault(dataclasses.replace(c, seed=0), []).append((i, g))
-        for cfg, members in groups.items():
-            for s in range(0, len(members), NATIVE_BATCH):
-                part = members[s:s + NATIVE_BATCH]
-                trajs = replay.native_replays(cfg, np.stack([g for _, g in part]))
-                gaits.update({i: _gait_of(cfg, t) for (i, _), t in zip(part, trajs)})
+        items = [(i, r.config, r.best_genome) for i, r in enumerate(sr.results)]
+        for cfg, part in replay.lockstep_slices(items, NATIVE_BATCH):
+            trajs = replay.native_replays(cfg, np.stack([g for _, g in part]))
+            gaits.update({i: _gait_of(cfg, t) for (i, _), t in zip(part, trajs)})
     rows = []
     for i, r in enumerate(sr.results):
         gait = gaits[i] if i in gaits else champion_gait(r.config, r.best_genome, engine)

@@ -22,7 +22,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from mjx_quad import analysis, morphology, replay
+from mjx_quad import analysis, replay
 from mjx_quad.sweep_result import SweepResult
 
 KEY = 7919   # the re-trials' key: the same perturbations for every champion and value
@@ -64,27 +64,21 @@ def _replayed_means(sr: SweepResult, cfgs: dict, n: int, progress=None) -> dict:
     over the `n` perturbations of `KEY`. Pairs whose configs (legs resolved) differ only in the
     seed share lockstep replays of up to `NATIVE_TRIALS` trials; a trial's numbers do not depend
     on the others beside it (each has its own MjData, and the policy is elementwise per robot)."""
-    groups: dict = {}
-    for pair, cfg in cfgs.items():
-        c, g = morphology.fixed(cfg, sr.results[pair[0]].best_genome)
-        groups.setdefault(dataclasses.replace(c, seed=0), []).append((pair, g))
-    size, done, out, perts = max(1, NATIVE_TRIALS // n), 0, {}, {}
-    for cfg, members in groups.items():
+    items = [(pair, cfg, sr.results[pair[0]].best_genome) for pair, cfg in cfgs.items()]
+    done, out, perts = 0, {}, {}
+    for cfg, part in replay.lockstep_slices(items, max(1, NATIVE_TRIALS // n)):
         if cfg.retrial_angle not in perts:
             perts[cfg.retrial_angle] = analysis.perturbations(jax.random.PRNGKey(KEY), n,
                                                               cfg.retrial_angle)
-        for s in range(0, len(members), size):
-            part = members[s:s + size]
-            genomes = np.repeat(np.stack([np.asarray(g, np.float32) for _, g in part]), n, axis=0)
-            pert = jax.tree_util.tree_map(   # champion-major: trial k * n + r has perturbation r
-                lambda a: np.tile(a, (len(part),) + (1,) * (np.ndim(a) - 1)),
-                perts[cfg.retrial_angle])
-            d, _ = replay.distances(cfg, genomes, pert, engine="native")
-            for k, (pair, _) in enumerate(part):
-                out[pair] = float(np.mean(d[k * n:(k + 1) * n]))
-            done += len(part)
-            if progress:
-                progress(f"replayed {done}/{len(cfgs)} champion-values")
+        genomes = np.repeat(np.stack([g for _, g in part]), n, axis=0)
+        pert = jax.tree_util.tree_map(   # champion-major: trial k * n + r has perturbation r
+            lambda a: np.tile(a, (len(part),) + (1,) * (np.ndim(a) - 1)), perts[cfg.retrial_angle])
+        d, _ = replay.distances(cfg, genomes, pert, engine="native")
+        for k, (pair, _) in enumerate(part):
+            out[pair] = float(np.mean(d[k * n:(k + 1) * n]))
+        done += len(part)
+        if progress:
+            progress(f"replayed {done}/{len(cfgs)} champion-values")
     return out
 
 
