@@ -1,6 +1,7 @@
 """What each of the robot's contact pairs costs on rough ground (issue 4's rough-ground
 throughput): MJX's raw step (`mjx.step`, vmapped, in a `lax.scan`) of the asset on the height
-field with all its pairs, and with some pairs deleted from the model, against the paper's plane.
+field with all its pairs, with the torso's pair colliding by points (`mjx_quad.box_contact`), and
+with some pairs deleted from the model, against the paper's plane.
 The robots start standing at x = 1 m, where the bumps have their full height, raised by that
 height. Prints one table (robot-steps/s after compile, the median of 3 calls).
 
@@ -20,16 +21,17 @@ import jax.numpy as jnp  # noqa: E402
 import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 
-from mjx_quad import body, terrain  # noqa: E402
+from mjx_quad import body, box_contact, terrain  # noqa: E402
 from mjx_quad.mjx_import import mjx  # noqa: E402
 
 SHINS = ("fl_shin", "fr_shin", "rl_shin", "rr_shin")
-VARIANTS = (("the plane (the paper's floor)", None, ()),
-            ("rough, all pairs", "rough", ()),
-            ("rough, no torso pair", "rough", ("torso",)),
-            ("rough, no head pair", "rough", ("head",)),
-            ("rough, no shin pairs", "rough", SHINS),
-            ("rough, the feet's pairs only", "rough", ("torso", "head") + SHINS))
+VARIANTS = (("the plane (the paper's floor)", None, (), "mjx"),
+            ("rough, all pairs", "rough", (), "mjx"),
+            ("rough, all pairs, the torso's by points (`box_contact`)", "rough", (), "points"),
+            ("rough, no torso pair", "rough", ("torso",), "mjx"),
+            ("rough, no head pair", "rough", ("head",), "mjx"),
+            ("rough, no shin pairs", "rough", SHINS, "mjx"),
+            ("rough, the feet's pairs only", "rough", ("torso", "head") + SHINS, "mjx"))
 
 
 def model(ground, drop, height) -> mujoco.MjModel:
@@ -58,7 +60,7 @@ def main():
     qpos0[0], qpos0[2] = 1.0, qpos0[2] + a.height
     print("| model | contacts (first robot, last step) | robot-steps/s | compile (s) |\n"
           "|---|---|---|---|")
-    for name, ground, drop in VARIANTS:
+    for name, ground, drop, box in VARIANTS:
         m = model(ground, drop, a.height)
         mx = mjx.put_model(m)
         d = mjx.make_data(m)
@@ -71,7 +73,8 @@ def main():
 
         fn = jax.jit(run)
         t0 = time.perf_counter()
-        jax.block_until_ready(fn(ds))
+        with box_contact.colliding(box):
+            jax.block_until_ready(fn(ds))
         compile_s = time.perf_counter() - t0
         times = []
         for _ in range(3):

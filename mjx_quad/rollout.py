@@ -34,7 +34,7 @@ import warnings
 import jax
 import jax.numpy as jnp
 
-from mjx_quad import body, morphology, policy, solver_loop, terrain
+from mjx_quad import body, box_contact, morphology, policy, solver_loop, terrain
 from mjx_quad.config import TIMESTEP, ConfigError, MissingPackageError
 from mjx_quad.mjx_import import mjx
 from mjx_quad.pytree import pytree_dataclass
@@ -276,8 +276,9 @@ def physics_step(cfg, m, d, u, carpet_mu=None):
     carpet of friction `carpet_mu` from `cfg.carpet_at` on, if the config lays one."""
     if cfg.carpet_at is not None:
         m = body.on_carpet(m, d.geom_xpos, cfg.carpet_at, carpet_mu)
-    return solver_loop.step(m, d.replace(ctrl=u), cfg.unroll_solver, cfg.line_search,
-                            cfg.fused_newton, cfg.static_sums)
+    with box_contact.colliding(cfg.box_contact):
+        return solver_loop.step(m, d.replace(ctrl=u), cfg.unroll_solver, cfg.line_search,
+                                cfg.fused_newton, cfg.static_sums)
 
 
 def carpet_mu(phys, friction_scale=None):

@@ -87,20 +87,22 @@ def lay(m: mujoco.MjModel, h) -> None:
     m.hfield_data[:] = np.asarray(hfield_data(h))
 
 
-def _triangle(h, x, y, xp):
-    """The ground's height under points (x, y) on heights `h` (NROW, NCOL), and its slopes
-    (dh/dx, dh/dy) there, on MuJoCo's two triangles a cell (the diagonal runs from grid point
-    (c, r) to (c+1, r+1)); outside the field, the nearest edge cell's plane."""
-    u = (x - X_RANGE[0]) / CELL
-    v = (y + HALF_WIDTH) / CELL
-    c = xp.clip(xp.floor(u), 0, NCOL - 2).astype(xp.int32)
-    r = xp.clip(xp.floor(v), 0, NROW - 2).astype(xp.int32)
+def _triangle(h, x, y, xp, origin=(X_RANGE[0], -HALF_WIDTH), cell=(CELL, CELL)):
+    """The ground's height under points (x, y) on heights `h` (rows along y, columns along x;
+    grid point (0, 0) at `origin`, `cell` apart), and its slopes (dh/dx, dh/dy) there, on
+    MuJoCo's two triangles a cell (the diagonal runs from grid point (c, r) to (c+1, r+1));
+    outside the field, the nearest edge cell's plane."""
+    nrow, ncol = h.shape
+    u = (x - origin[0]) / cell[0]
+    v = (y - origin[1]) / cell[1]
+    c = xp.clip(xp.floor(u), 0, ncol - 2).astype(xp.int32)
+    r = xp.clip(xp.floor(v), 0, nrow - 2).astype(xp.int32)
     fu, fv = u - c, v - r
     h00, h10, h01, h11 = h[r, c], h[r, c + 1], h[r + 1, c], h[r + 1, c + 1]
     upper = fv > fu                                    # triangle (00, 11, 01), else (00, 10, 11)
     du = xp.where(upper, h11 - h01, h10 - h00)
     dv = xp.where(upper, h01 - h00, h11 - h10)
-    return h00 + fu * du + fv * dv, du / CELL, dv / CELL
+    return h00 + fu * du + fv * dv, du / cell[0], dv / cell[1]
 
 
 def ground_height(h, x, y, xp=np):

@@ -1,0 +1,121 @@
+"""The torso's collision with rough ground by points (`Config.box_contact="points"`)."""
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+import pytest
+from mujoco.mjx._src import collision_driver
+from mujoco.mjx._src.collision_convex import collider
+from mujoco.mjx._src.collision_types import FunctionKey
+from mujoco.mjx._src.types import GeomType
+
+from mjx_quad import Config, ConfigError, body, box_contact, evolution, rollout, terrain
+from mjx_quad.mjx_import import mjx
+
+from conftest import TINY
+
+HALF = np.array([0.15, 0.07, 0.04])   # the torso box's half sizes (assets/quadruped.xml)
+AT = (30, 40)                          # the grid point (column, row) under the box: x 2, y 0 m
+
+
+@pytest.fixture(scope="module")
+def setup():
+    """The rough model, its torso and field geoms, and both colliders as jitted functions of
+    (box centre, box rotation, heights)."""
+    m = body.load_mj_model(terrain="rough")
+    mx = mjx.put_model(m)
+    ids = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, n) for n in (terrain.NAME, "torso")]
+    np.testing.assert_allclose(m.geom_size[ids[1]], HALF)
+    key = FunctionKey((GeomType.HFIELD, GeomType.BOX), (0, -1), 3, (5, 5))
+    own = collision_driver._COLLISION_FUNC[key.types]   # MJX's, or the dispatcher: MJX's here
+    points = collider(ncon=4)(box_contact.box_heightfield)
+    native = mujoco.MjData(m)
+    mujoco.mj_kinematics(m, native)      # the field's geom where it is
+    d0 = mjx.put_data(m, native)
+
+    def make(fn):
+        @jax.jit
+        def run(pos, mat, heights):
+            m2 = mx.replace(hfield_data=terrain.hfield_data(heights))
+            d = d0.replace(geom_xpos=d0.geom_xpos.at[ids[1]].set(pos),
+                           geom_xmat=d0.geom_xmat.at[ids[1]].set(mat))
+            return fn(m2, d, key, jnp.array([ids]))
+        return run
+    return make(own), make(points)
+
+
+def grid_xy(c, r):
+    return terrain.X_RANGE[0] + terrain.CELL * c, -terrain.HALF_WIDTH + terrain.CELL * r
+
+
+def rot_z(yaw):
+    c, s = np.cos(yaw), np.sin(yaw)
+    return np.array([[c, -s, 0], [s, c, 0], [0, 0, 1.0]], np.float32)
+
+
+def test_box_sunk_into_flat_ground_touches_at_its_four_bottom_corners(setup):
+    own, points = setup
+    flat = np.zeros((terrain.NROW, terrain.NCOL), np.float32)
+    x, y = grid_xy(*AT)
+    mat = rot_z(0.6)
+    pos = np.array([x + 0.03, y + 0.02, HALF[2] - 0.004], np.float32)
+    dist, where, frame = (np.asarray(a) for a in points(pos, mat, flat))
+    assert dist.shape == (4,) and where.shape == (4, 3) and frame.shape == (4, 3, 3)
+    np.testing.assert_allclose(dist, -0.004, atol=1e-5)
+    np.testing.assert_allclose(frame[:, 0], np.tile([0, 0, 1.0], (4, 1)), atol=1e-5)
+    corners = pos[:2] + (np.array([[a, b] for a in (-1, 1) for b in (-1, 1)]) * HALF[:2]) @ mat[:2, :2].T
+    np.testing.assert_allclose(np.sort(where[:, :2], axis=0), np.sort(corners, axis=0), atol=1e-5)
+    np.testing.assert_allclose(where[:, 2], -0.002, atol=1e-5)    # midway into the ground
+    mjx_dist = np.asarray(own(pos, mat, flat)[0])
+    assert mjx_dist.min() == pytest.approx(-0.004, abs=1e-5)     # MJX's own: the same depth
+    lifted = pos + np.array([0, 0, 0.005], np.float32)
+    assert np.all(np.asarray(points(lifted, mat, flat)[0]) > 0)   # clear of it: no contact
+    assert np.all(np.asarray(own(lifted, mat, flat)[0]) > 0)
+
+
+def test_a_bump_under_the_box_pushes_on_its_bottom(setup):
+    """A grid point 1 cm up inside the box, its corners and edges clear: one contact there."""
+    own, points = setup
+    h = np.zeros((terrain.NROW, terrain.NCOL), np.float32)
+    h[AT[1], AT[0]] = 0.03
+    x, y = grid_xy(*AT)
+    pos = np.array([x, y, 0.02 + HALF[2]], np.float32)
+    dist, where, frame = (np.asarray(a) for a in points(pos, np.eye(3, dtype=np.float32), h))
+    inside = dist < 0
+    assert inside.sum() == 1, dist
+    assert dist[inside][0] == pytest.approx(-0.01, abs=1e-5)
+    np.testing.assert_allclose(where[inside][0], [x, y, 0.025], atol=1e-5)
+    np.testing.assert_allclose(frame[inside][0, 0], [0, 0, 1.0], atol=1e-6)
+    assert np.asarray(own(pos, np.eye(3, dtype=np.float32), h)[0]).min() == pytest.approx(
+        -0.01, abs=2e-3)                                      # MJX's prisms: about as deep
+
+
+def test_box_contact_is_checked():
+    with pytest.raises(ConfigError, match="box_contact"):
+        Config(terrain="rough", box_contact="spheres")
+    with pytest.raises(ConfigError, match="box_contact.*terrain='flat'"):
+        Config(box_contact="points")
+    with pytest.raises(ConfigError, match="box_contact.*impl='warp'"):
+        Config(terrain="rough", box_contact="points", impl="warp")
+    a = Config(terrain="rough", box_contact="points")
+    assert evolution._program_config(a) != evolution._program_config(
+        dataclasses.replace(a, box_contact="mjx"))
+    assert Config.from_dict({k: v for k, v in Config().to_dict().items()
+                             if k != "box_contact"}).box_contact == "mjx"
+
+
+def test_a_trial_whose_torso_stays_clear_is_the_same_to_the_bit():
+    """Standing in the flat start zone the torso touches nothing, and the two collisions give
+    the same trial to the bit (a contact that does not touch adds nothing to the physics)."""
+    cfg = dataclasses.replace(TINY, terrain="rough", rough_height=0.04, trial_seconds=0.4)
+    genomes = jnp.zeros((2, cfg.genome_size))
+    pert = rollout.no_perturbation(2)
+    out = {}
+    for box in box_contact.BOX_CONTACTS:
+        c = dataclasses.replace(cfg, box_contact=box)
+        mx = evolution._default_model(c)
+        out[box] = rollout.simulate(c, mx, body.physics_from_config(c), genomes, pert).distance
+    np.testing.assert_array_equal(out["mjx"], out["points"])
