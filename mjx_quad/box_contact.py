@@ -9,8 +9,9 @@ ground in 3 of 4 of its steps. Here the candidates are points instead:
   each: depth along the normal of the ground's triangle there;
 - the height field's 25 grid points around the box against the box: a grid point inside it
   pushes it out through the nearest face.
-Of the points inside, the deepest and 3 more that spread widest are its 4 contacts (MuJoCo's C
-engine keeps a contact for each prism that touches; MJX keeps 4 within 1 mm of the deepest).
+The deepest point and 3 more within 1 mm of it (MJX's rule) that spread widest are its 4
+contacts. (Keeping every point inside instead evolved walkers 0.72x as far, not significant over
+8 seeds, against 0.95x with the rule: benchmarks/RESULTS.md, session 33.)
 
 It misses a box edge that crosses a ground edge with all these points outside the other: the
 cells are 0.1 m and the bumps at most 0.04 m, so such a crossing is shallow and short-lived.
@@ -31,6 +32,7 @@ from mujoco.mjx._src import math as mjx_math
 from mjx_quad import terrain, tracing
 from mjx_quad.config import BOX_CONTACTS  # noqa: F401 (the choices, re-exported)
 
+WINDOW = 1e-3    # m: points this close to the deepest make the contact set (MJX's rule)
 FAR = 1.0        # m: the distance given to a candidate that does not touch
 
 
@@ -139,7 +141,7 @@ def box_heightfield(h, box, subgrid_size):
     p = jnp.concatenate([p1, p2])
     n = jnp.concatenate([n1, n2])
     deepest = jnp.argmin(dist)
-    keep = (dist < 0).at[deepest].set(True)
+    keep = (dist < jnp.minimum(0.0, dist.min() + WINDOW)).at[deepest].set(True)
     idx = _spread(p, keep, jnp.mean(jnp.where(keep[:, None], n, 0.0), axis=0), deepest)
     dist, p, n = dist[idx], p[idx], n[idx]
     first = jnp.tril(idx[:, None] == idx[None, :]).sum(axis=1) == 1
