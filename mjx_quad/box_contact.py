@@ -15,6 +15,10 @@ contacts. (Keeping every point inside instead evolved walkers 0.72x as far, not 
 
 It misses a box edge that crosses a ground edge with all these points outside the other: the
 cells are 0.1 m and the bumps at most 0.04 m, so such a crossing is shallow and short-lived.
+A grid point pushes the box out through the face nearest to it, which is a side face when a bump
+meets the box from the side (the push is sideways) and could be the top one only for a box sunk
+more than half its height; unlike MJX's prisms, there is no internal face to be pushed through,
+so MJX's guard against normals that point down (its "cracks") is not copied.
 It is a different collision, so trajectories differ from MJX's from the first touch: compare
 walkers by their means over perturbed re-trials (`benchmarks/box_contact.py`).
 """
@@ -23,6 +27,7 @@ from __future__ import annotations
 
 import contextlib
 import itertools
+import threading
 
 import jax
 import jax.numpy as jnp
@@ -110,7 +115,7 @@ def _grid_points(h, pos, mat, half, cells):
     inside = on & jnp.all(room > 0, axis=-1)
     axis = jnp.argmin(room, axis=-1)
     depth = jnp.take_along_axis(room, axis[:, None], axis=-1)[:, 0]
-    sign = jnp.sign(jnp.take_along_axis(q, axis[:, None], axis=-1))
+    sign = jnp.where(jnp.take_along_axis(q, axis[:, None], axis=-1) >= 0, 1.0, -1.0)
     face = mat.T[axis] * sign      # the nearest face's outward normal
     dist = jnp.where(inside, -depth, FAR)
     return dist, g + face * (depth / 2)[:, None], -face
@@ -145,7 +150,7 @@ def box_heightfield(h, box, subgrid_size):
     idx = _spread(p, keep, jnp.mean(jnp.where(keep[:, None], n, 0.0), axis=0), deepest)
     dist, p, n = dist[idx], p[idx], n[idx]
     first = jnp.tril(idx[:, None] == idx[None, :]).sum(axis=1) == 1
-    dist = jnp.where(first & keep[idx], dist, FAR)
+    dist = jnp.where(first, dist, FAR)     # (`_spread` picks kept points only)
     p = p @ h.mat.T + h.pos
     n = n @ h.mat.T
     return dist, p, jax.vmap(mjx_math.make_frame)(n)
@@ -153,11 +158,17 @@ def box_heightfield(h, box, subgrid_size):
 
 _state = tracing.Settings(kind="mjx")
 _MJX = None   # MJX's own box-height field collider, once the dispatcher is installed
+_LOCK = threading.Lock()
 
 
 def _install():
     """Put a dispatcher in MJX's table of colliders for (height field, box) pairs: MJX's own
     collider, or `box_heightfield` inside `colliding("points")`."""
+    with _LOCK:
+        _install_once()
+
+
+def _install_once():
     global _MJX
     if _MJX is not None:
         return
@@ -183,7 +194,9 @@ def _install():
 
 @contextlib.contextmanager
 def colliding(kind: str):
-    """While a step is traced: its box-height field pairs collide by `kind` (`BOX_CONTACTS`)."""
+    """While a step is traced: its box-height field pairs collide by `kind` (`BOX_CONTACTS`).
+    It acts when the step is traced, so a jitted function must have `kind` in its cache key
+    (the package's programs key on the Config, `box_contact` included)."""
     if kind == "mjx":
         with _state.set(kind=kind):
             yield

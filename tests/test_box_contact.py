@@ -56,41 +56,115 @@ def rot_z(yaw):
     return np.array([[c, -s, 0], [s, c, 0], [0, 0, 1.0]], np.float32)
 
 
+def rot_y(a):
+    c, s = np.cos(a), np.sin(a)
+    return np.array([[c, 0, s], [0, 1, 0], [-s, 0, c]], np.float32)
+
+
+def flat():
+    return np.zeros((terrain.NROW, terrain.NCOL), np.float32)
+
+
 def test_box_sunk_into_flat_ground_touches_at_its_four_bottom_corners(setup):
     own, points = setup
-    flat = np.zeros((terrain.NROW, terrain.NCOL), np.float32)
     x, y = grid_xy(*AT)
+    ground = flat()
     mat = rot_z(0.6)
     pos = np.array([x + 0.03, y + 0.02, HALF[2] - 0.004], np.float32)
-    dist, where, frame = (np.asarray(a) for a in points(pos, mat, flat))
+    dist, where, frame = (np.asarray(a) for a in points(pos, mat, ground))
     assert dist.shape == (4,) and where.shape == (4, 3) and frame.shape == (4, 3, 3)
     np.testing.assert_allclose(dist, -0.004, atol=1e-5)
     np.testing.assert_allclose(frame[:, 0], np.tile([0, 0, 1.0], (4, 1)), atol=1e-5)
     corners = pos[:2] + (np.array([[a, b] for a in (-1, 1) for b in (-1, 1)]) * HALF[:2]) @ mat[:2, :2].T
     np.testing.assert_allclose(np.sort(where[:, :2], axis=0), np.sort(corners, axis=0), atol=1e-5)
     np.testing.assert_allclose(where[:, 2], -0.002, atol=1e-5)    # midway into the ground
-    mjx_dist = np.asarray(own(pos, mat, flat)[0])
+    mjx_dist = np.asarray(own(pos, mat, ground)[0])
     assert mjx_dist.min() == pytest.approx(-0.004, abs=1e-5)     # MJX's own: the same depth
     lifted = pos + np.array([0, 0, 0.005], np.float32)
-    assert np.all(np.asarray(points(lifted, mat, flat)[0]) > 0)   # clear of it: no contact
-    assert np.all(np.asarray(own(lifted, mat, flat)[0]) > 0)
+    assert np.all(np.asarray(points(lifted, mat, ground)[0]) > 0)   # clear of it: no contact
+    assert np.all(np.asarray(own(lifted, mat, ground)[0]) > 0)
 
 
-def test_a_bump_under_the_box_pushes_on_its_bottom(setup):
-    """A grid point 1 cm up inside the box, its corners and edges clear: one contact there."""
+def test_on_a_slope_the_depth_and_normal_are_the_triangles(setup):
+    """A box sunk 4 mm into a 0.1 slope, its bottom parallel to it: 4 contacts 4 mm deep along
+    the slope's normal (not the vertical depth), as MJX's own collider has it."""
     own, points = setup
-    h = np.zeros((terrain.NROW, terrain.NCOL), np.float32)
-    h[AT[1], AT[0]] = 0.03
     x, y = grid_xy(*AT)
-    pos = np.array([x, y, 0.02 + HALF[2]], np.float32)
+    h = np.tile(0.1 * (terrain.grid_x() - x), (terrain.NROW, 1)).astype(np.float32)
+    a = np.arctan(0.1)
+    mat = rot_y(-a) @ rot_z(0.3)
+    normal = np.array([-np.sin(a), 0, np.cos(a)], np.float32)
+    pos = np.array([x + 0.03, y, 0.1 * 0.03], np.float32) + normal * (HALF[2] - 0.004)
+    dist, _, frame = (np.asarray(v) for v in points(pos, mat, h))
+    np.testing.assert_allclose(dist, -0.004, atol=5e-6)
+    np.testing.assert_allclose(frame[:, 0], np.tile(normal, (4, 1)), atol=1e-4)
+    d2, _, f2 = (np.asarray(v) for v in own(pos, mat, h))
+    np.testing.assert_allclose(f2[np.argmin(d2), 0], normal, atol=1e-3)
+
+
+def test_contacts_are_those_within_1_mm_of_the_deepest(setup):
+    """A box tilted so that one end is 3 mm deeper than the other (4 mm down against 1 mm):
+    only points within 1 mm of the deepest are contacts (MJX's rule)."""
+    _, points = setup
+    x, y = grid_xy(*AT)
+    pos = np.array([x, y, HALF[2] - 0.0025], np.float32)
+    dist = np.asarray(points(pos, rot_y(0.003 / 0.3), flat())[0])
+    inside = dist < 0
+    assert dist.min() == pytest.approx(-0.004, abs=1e-5)
+    assert inside.any() and dist[inside].max() <= dist.min() + 1e-3 + 1e-7, dist
+
+
+def test_no_contact_off_the_field(setup):
+    """A box over the field's edge at x = -1 m touches only where there is ground."""
+    _, points = setup
+    pos = np.array([terrain.X_RANGE[0] + 0.02, 0.0, HALF[2] - 0.004], np.float32)
+    dist, where, _ = (np.asarray(v) for v in points(pos, np.eye(3, dtype=np.float32), flat()))
+    assert (dist < 0).sum() >= 2 and np.all(where[dist < 0, 0] >= terrain.X_RANGE[0] - 1e-6)
+
+
+@pytest.mark.parametrize("ahead, bump", [(0, 0.03), (2, 0.025)])
+def test_a_bump_under_the_box_pushes_on_its_bottom(setup, ahead, bump):
+    """A grid point up inside the box (1 cm under its centre, or 5 mm and 0.14 m ahead of it,
+    1 cm from its front face), its corners and edges clear: one contact there, pushing it up."""
+    own, points = setup
+    h = flat()
+    h[AT[1], AT[0] + ahead] = bump
+    x, y = grid_xy(*AT)
+    pos = np.array([x + 0.03 * ahead, y, 0.02 + HALF[2]], np.float32)
     dist, where, frame = (np.asarray(a) for a in points(pos, np.eye(3, dtype=np.float32), h))
     inside = dist < 0
     assert inside.sum() == 1, dist
-    assert dist[inside][0] == pytest.approx(-0.01, abs=1e-5)
-    np.testing.assert_allclose(where[inside][0], [x, y, 0.025], atol=1e-5)
+    assert dist[inside][0] == pytest.approx(0.02 - bump, abs=1e-5)
+    np.testing.assert_allclose(where[inside][0], [x + 0.1 * ahead, y, (0.02 + bump) / 2],
+                               atol=1e-5)
     np.testing.assert_allclose(frame[inside][0, 0], [0, 0, 1.0], atol=1e-6)
     assert np.asarray(own(pos, np.eye(3, dtype=np.float32), h)[0]).min() == pytest.approx(
-        -0.01, abs=2e-3)                                      # MJX's prisms: about as deep
+        0.02 - bump, abs=2e-3)                                # MJX's prisms: about as deep
+
+
+def test_the_config_picks_the_collider_in_mjxs_collision_stage(setup):
+    """MJX's whole collision stage, traced under `colliding(kind)`: the torso's contacts are
+    MJX's own or the points', whichever was asked for (the dispatcher is in effect)."""
+    m = body.load_mj_model(terrain="rough")
+    h = np.asarray(terrain.heights(np.uint32(5), 0.04))
+    terrain.lay(m, h)
+    d = mujoco.MjData(m)
+    d.qpos[:] = body.start_pose("walk")[0]
+    d.qpos[:3] = [2.0, 0.3, HALF[2] + 0.01]       # the torso down on full-height bumps
+    mujoco.mj_kinematics(m, d)
+    mx, dx = mjx.put_model(m), mjx.put_data(m, d)
+    torso = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "torso")
+    pose = (d.geom_xpos[torso].astype(np.float32), d.geom_xmat[torso].reshape(3, 3).astype(np.float32),
+            h.astype(np.float32))
+    out = {}
+    for kind, alone in zip(box_contact.BOX_CONTACTS, setup):
+        with box_contact.colliding(kind):
+            c = jax.jit(lambda a, b: collision_driver.collision(a, b))(mx, dx)._impl.contact
+        mine = np.asarray(c.geom[:, 1] == torso)
+        assert mine.sum() == 4
+        out[kind] = np.asarray(c.dist)[mine]
+        np.testing.assert_allclose(out[kind], np.asarray(alone(*pose)[0]), atol=1e-6)
+    assert out["points"].min() < 0 and not np.allclose(out["mjx"], out["points"])
 
 
 def test_box_contact_is_checked():
