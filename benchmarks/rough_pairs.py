@@ -1,6 +1,6 @@
 """What each of the robot's contact pairs costs on rough ground (issue 4's rough-ground
 throughput): MJX's raw step (`mjx.step`, vmapped, in a `lax.scan`) of the asset on the height
-field with all its pairs, with the torso's pair colliding by points (`mjx_quad.box_contact`), and
+field with all its pairs, with the torso's pair colliding by points (`mjx_quad.rough_contact`), and the limbs' too, and
 with some pairs deleted from the model, against the paper's plane.
 The robots start standing at x = 1 m, where the bumps have their full height, raised by that
 height. Prints one table (robot-steps/s after compile, the median of 3 calls).
@@ -21,17 +21,19 @@ import jax.numpy as jnp  # noqa: E402
 import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 
-from mjx_quad import body, box_contact, terrain  # noqa: E402
+from mjx_quad import body, rough_contact, terrain  # noqa: E402
 from mjx_quad.mjx_import import mjx  # noqa: E402
 
 SHINS = ("fl_shin", "fr_shin", "rl_shin", "rr_shin")
-VARIANTS = (("the plane (the paper's floor)", None, (), "mjx"),
-            ("rough, all pairs", "rough", (), "mjx"),
-            ("rough, all pairs, the torso's by points (`box_contact`)", "rough", (), "points"),
-            ("rough, no torso pair", "rough", ("torso",), "mjx"),
-            ("rough, no head pair", "rough", ("head",), "mjx"),
-            ("rough, no shin pairs", "rough", SHINS, "mjx"),
-            ("rough, the feet's pairs only", "rough", ("torso", "head") + SHINS, "mjx"))
+VARIANTS = (("the plane (the paper's floor)", None, (), ("mjx", "mjx")),
+            ("rough, all pairs", "rough", (), ("mjx", "mjx")),
+            ("rough, all pairs, the torso's by points (`box_contact`)", "rough", (), ("points", "mjx")),
+            ("rough, all pairs by points (`box_contact`, `limb_contact`)", "rough", (),
+             ("points", "points")),
+            ("rough, no torso pair", "rough", ("torso",), ("mjx", "mjx")),
+            ("rough, no head pair", "rough", ("head",), ("mjx", "mjx")),
+            ("rough, no shin pairs", "rough", SHINS, ("mjx", "mjx")),
+            ("rough, the feet's pairs only", "rough", ("torso", "head") + SHINS, ("mjx", "mjx")))
 
 
 def model(ground, drop, height) -> mujoco.MjModel:
@@ -63,7 +65,8 @@ def main():
     for name, ground, drop, box in VARIANTS:
         m = model(ground, drop, a.height)
         mx = mjx.put_model(m)
-        d = mjx.make_data(m)
+        with rough_contact.colliding(*box):     # the collisions' contact count
+            d = mjx.make_data(m)
         d = d.replace(qpos=jnp.asarray(qpos0))
         ds = jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x, (a.batch,) + x.shape), d)
 
@@ -73,7 +76,7 @@ def main():
 
         fn = jax.jit(run)
         t0 = time.perf_counter()
-        with box_contact.colliding(box):
+        with rough_contact.colliding(*box):
             jax.block_until_ready(fn(ds))
         compile_s = time.perf_counter() - t0
         times = []

@@ -29,7 +29,8 @@ IMPLS = ("jax", "warp")
 LINE_SEARCHES = ("zoom", "exact")
 CARPET_FRICTION = 0.6       # Config.carpet_friction's default
 TERRAINS = ("flat", "rough")
-BOX_CONTACTS = ("mjx", "points")   # Config.box_contact's choices (mjx_quad.box_contact)
+BOX_CONTACTS = ("mjx", "points")   # Config.box_contact's choices (mjx_quad.rough_contact)
+LIMB_CONTACTS = ("mjx", "points")  # Config.limb_contact's choices (mjx_quad.rough_contact)
 ROUGH_HEIGHT = 0.02         # Config.rough_height's default (m)
 BEARING = math.pi / 4       # Config.bearing's default (rad)
 HEAD_MAX = 5.0              # kg, twice the whole robot's 2.35 kg: a bound on head_mass
@@ -95,9 +96,11 @@ class Config:
                                          # new for each trial (mjx_quad.terrain; future work)
     rough_height: float = ROUGH_HEIGHT   # m: the bumps' heights are uniform in [0, this]
     box_contact: str = "mjx"             # how the torso's box collides with rough ground:
-                                         # "mjx" (MJX's own) or "points" (mjx_quad.box_contact:
-                                         # 3.9x a rough step on a CPU; other contacts, so other
-                                         # trajectories; MJX-JAX only)
+                                         # "mjx" (MJX's own) or "points" (mjx_quad.rough_contact:
+                                         # 2.7x a rough rollout at 16,384 on an H100; other
+                                         # contacts, so other trajectories; MJX-JAX only)
+    limb_contact: str = "mjx"            # and the head, shins and feet: "mjx" or "points" (2
+                                         # contacts a pair instead of 4; mjx_quad.rough_contact)
     head_mass: float | None = None       # kg of the head (a morphology knob, the paper's future
                                          # work); None: the asset's 0.5 kg, as in the paper
     leg_scale: float | None = None       # every thigh and shin this many times as long (their
@@ -232,7 +235,7 @@ class Config:
 ADDED_FIELDS = {"impl": "jax", "unroll": 1, "unroll_solver": None, "line_search": "zoom",
                 "fused_newton": False, "static_sums": False, "carpet_at": None,
                 "carpet_friction": CARPET_FRICTION, "terrain": "flat", "rough_height": ROUGH_HEIGHT,
-                "box_contact": "mjx",
+                "box_contact": "mjx", "limb_contact": "mjx",
                 "head_mass": None, "leg_scale": None, "rhythm": "square", "init_tau": INIT_TAU,
                 "tau_bounds": TAU_BOUNDS, "leg_choices": None, "bearing": BEARING,
                 "facing": False}
@@ -365,6 +368,13 @@ def _validate(c: Config) -> None:
               "'mjx' with terrain='flat' (it changes only the torso's contact with rough ground)")
     if c.box_contact != "mjx" and c.impl != "jax":
         _fail("box_contact", c.box_contact, "'mjx' with impl='warp' (it patches MJX-JAX's collision)")
+    if c.limb_contact not in LIMB_CONTACTS:
+        _fail("limb_contact", c.limb_contact, f"one of {LIMB_CONTACTS}")
+    if c.limb_contact != "mjx" and c.terrain != "rough":
+        _fail("limb_contact", c.limb_contact,
+              "'mjx' with terrain='flat' (it changes only the limbs' contacts with rough ground)")
+    if c.limb_contact != "mjx" and c.impl != "jax":
+        _fail("limb_contact", c.limb_contact, "'mjx' with impl='warp' (it patches MJX-JAX's collision)")
     if c.head_mass is not None and (not _is_num(c.head_mass) or not 0 < c.head_mass <= HEAD_MAX):
         _fail("head_mass", c.head_mass, f"None (the asset's head) or a mass in (0, {HEAD_MAX}] kg")
     lo, hi = LEG_SCALE_RANGE

@@ -1,12 +1,12 @@
-"""Does the torso's cheaper collision with rough ground (`Config.box_contact="points"`) keep the
-walking physics? Saved walkers (result directories, or every champion of a sweep directory)
+"""Do the cheaper collisions with rough ground (`Config.box_contact="points"`, the torso's, and
+`limb_contact="points"`, the head's, shins' and feet's) keep the walking physics? Saved walkers (result directories, or every champion of a sweep directory)
 re-tried over the same perturbed trials (each on its own terrain) on the C engine (MuJoCo's own
-height-field collision, the reference), on MJX with MJX's box-prism tests and on MJX with the
-points. Single trajectories are chaotic, so the table compares means; the paired difference of
+height-field collision, the reference), on MJX with MJX's own collisions, with the torso's by
+points and with every pair's by points. Single trajectories are chaotic, so the table compares means; the paired difference of
 each MJX collision from the C engine is over the same trials. Prints one table.
 
-    python benchmarks/box_contact.py examples/walk-h100-seed3 --height 0.03 --retrials 16
-    python benchmarks/box_contact.py SWEEP_DIR --retrials 8
+    python benchmarks/rough_contact.py examples/walk-h100-seed3 --height 0.03 --retrials 16
+    python benchmarks/rough_contact.py SWEEP_DIR --retrials 8
 """
 
 import argparse
@@ -25,8 +25,9 @@ from mjx_quad.cli import parse_assignments  # noqa: E402
 from mjx_quad.result import Result  # noqa: E402
 from mjx_quad.sweep_result import SweepResult  # noqa: E402
 
-VARIANTS = (("C engine", "native", "mjx"), ("MJX, box-prism tests", "mjx", "mjx"),
-            ("MJX, points", "mjx", "points"))
+VARIANTS = (("C engine", "native", "mjx", "mjx"), ("MJX's collisions", "mjx", "mjx", "mjx"),
+            ("MJX, torso by points", "mjx", "points", "mjx"),
+            ("MJX, all by points", "mjx", "points", "points"))
 
 
 def champions(paths) -> list[tuple[str, Result]]:
@@ -58,7 +59,8 @@ def main() -> None:
     print(f"{len(runs)} walkers, {a.retrials} perturbed re-trials each (each its own terrain), "
           f"MJX on {jax.devices()[0].device_kind}\n")
     print("| walker | bumps (m) | " + " | ".join(f"{v[0]}: mean +- std (m)" for v in VARIANTS)
-          + " | MJX-prisms - C, +- SE | MJX-points - C, +- SE |\n|" + "---|" * 7)
+          + " | " + " | ".join(f"{v[0]} - C, +- SE" for v in VARIANTS[1:]) + " |\n|"
+          + "---|" * (2 * len(VARIANTS) + 1))
     means, walls = [], np.zeros(len(VARIANTS))
     for name, r in runs:
         cfg = dataclasses.replace(r.config, **over)
@@ -67,10 +69,10 @@ def main() -> None:
         pert = analysis.perturbations(jax.random.PRNGKey(cfg.seed + 104729), a.retrials,
                                       cfg.retrial_angle)
         d = []
-        for k, (_, engine, box) in enumerate(VARIANTS):
+        for k, (_, engine, box, limbs) in enumerate(VARIANTS):
             t0 = time.perf_counter()
-            d.append(replay.distances(dataclasses.replace(cfg, box_contact=box), r.best_genome,
-                                      pert, engine=engine)[0])
+            c = dataclasses.replace(cfg, box_contact=box, limb_contact=limbs)
+            d.append(replay.distances(c, r.best_genome, pert, engine=engine)[0])
             walls[k] += time.perf_counter() - t0
         diffs = [(x - d[0]) for x in d[1:]]
         cells = [f"{x.mean():.3f} +- {x.std(ddof=1):.3f}" for x in d]
@@ -79,7 +81,8 @@ def main() -> None:
         means.append([x.mean() for x in d])
     m = np.mean(means, axis=0)
     print("\nmean over walkers: " + ", ".join(f"{v[0]} {x:.3f} m" for v, x in zip(VARIANTS, m))
-          + f"; points / prisms {m[2] / m[1]:.3f}, points / C {m[2] / m[0]:.3f}")
+          + "; against MJX's collisions " + ", ".join(f"{v[0]} {x / m[1]:.3f}"
+                                                     for v, x in zip(VARIANTS[2:], m[2:])))
     print("wall (s, compiles included): " + ", ".join(f"{v[0]} {w:.0f}"
                                                      for v, w in zip(VARIANTS, walls)))
 

@@ -1,4 +1,5 @@
-"""The torso's collision with rough ground by points (`Config.box_contact="points"`)."""
+"""Collisions with rough ground by points: the torso's (`Config.box_contact="points"`) and the
+head's, shins' and feet's (`Config.limb_contact="points"`)."""
 
 import dataclasses
 
@@ -12,7 +13,7 @@ from mujoco.mjx._src.collision_convex import collider
 from mujoco.mjx._src.collision_types import FunctionKey
 from mujoco.mjx._src.types import GeomType
 
-from mjx_quad import Config, ConfigError, body, box_contact, evolution, rollout, terrain
+from mjx_quad import Config, ConfigError, body, evolution, rollout, rough_contact, terrain
 from mjx_quad.mjx_import import mjx
 
 from conftest import TINY
@@ -31,7 +32,7 @@ def setup():
     np.testing.assert_allclose(m.geom_size[ids[1]], HALF)
     key = FunctionKey((GeomType.HFIELD, GeomType.BOX), (0, -1), 3, (5, 5))
     own = collision_driver._COLLISION_FUNC[key.types]   # MJX's, or the dispatcher: MJX's here
-    points = collider(ncon=4)(box_contact.box_heightfield)
+    points = collider(ncon=4)(rough_contact.box_heightfield)
     native = mujoco.MjData(m)
     mujoco.mj_kinematics(m, native)      # the field's geom where it is
     d0 = mjx.put_data(m, native)
@@ -157,8 +158,8 @@ def test_the_config_picks_the_collider_in_mjxs_collision_stage(setup):
     pose = (d.geom_xpos[torso].astype(np.float32), d.geom_xmat[torso].reshape(3, 3).astype(np.float32),
             h.astype(np.float32))
     out = {}
-    for kind, alone in zip(box_contact.BOX_CONTACTS, setup):
-        with box_contact.colliding(kind):
+    for kind, alone in zip(rough_contact.BOX_CONTACTS, setup):
+        with rough_contact.colliding(box=kind):
             c = jax.jit(lambda a, b: collision_driver.collision(a, b))(mx, dx)._impl.contact
         mine = np.asarray(c.geom[:, 1] == torso)
         assert mine.sum() == 4
@@ -188,8 +189,109 @@ def test_a_trial_whose_torso_stays_clear_is_the_same_to_the_bit():
     genomes = jnp.zeros((2, cfg.genome_size))
     pert = rollout.no_perturbation(2)
     out = {}
-    for box in box_contact.BOX_CONTACTS:
+    for box in rough_contact.BOX_CONTACTS:
         c = dataclasses.replace(cfg, box_contact=box)
         mx = evolution._default_model(c)
         out[box] = rollout.simulate(c, mx, body.physics_from_config(c), genomes, pert).distance
     np.testing.assert_array_equal(out["mjx"], out["points"])
+
+
+# ---- the limbs: spheres (head, feet) and capsules (shins) ---------------------------------------
+
+@pytest.fixture(scope="module")
+def limbs():
+    """The height field of the rough model on given heights, and the sphere and capsule
+    colliders on it as jitted functions of (centre, rotation, heights)."""
+    from mujoco.mjx._src import mesh
+    from mujoco.mjx._src.collision_types import GeomInfo
+    m = body.load_mj_model(terrain="rough")
+    mx = mjx.put_model(m)
+    native = mujoco.MjData(m)
+    mujoco.mj_kinematics(m, native)
+    field = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, terrain.NAME)
+    at = (jnp.asarray(native.geom_xpos[field]), jnp.asarray(native.geom_xmat[field].reshape(3, 3)))
+
+    def make(fn, size, cells):
+        @jax.jit
+        def run(pos, mat, heights):
+            h = mesh.hfield(mx.replace(hfield_data=terrain.hfield_data(heights)), 0)
+            return fn(h.replace(pos=at[0], mat=at[1]), GeomInfo(pos, mat, jnp.asarray(size)), cells)
+        return run
+    foot, shin = (m.geom_size[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, n)] for n in
+                  ("fl_foot", "fl_shin"))
+    return (make(rough_contact.sphere_heightfield, foot, (2, 2)), foot[0],
+            make(rough_contact.capsule_heightfield, shin, (2, 2)), shin[:2])
+
+
+def test_a_foot_on_flat_ground_has_one_contact_under_it(limbs):
+    sphere, r, _, _ = limbs
+    x, y = grid_xy(*AT)
+    centre = np.array([x + 0.03, y + 0.07, r - 0.002], np.float32)   # inside one triangle
+    dist, where, frame = (np.asarray(a) for a in sphere(centre, np.eye(3, dtype=np.float32), flat()))
+    assert dist.shape == (2,) and frame.shape == (2, 3, 3)
+    assert dist[0] == pytest.approx(-0.002, abs=1e-6) and dist[1] == rough_contact.FAR
+    np.testing.assert_allclose(frame[0, 0], [0, 0, 1.0], atol=1e-6)
+    np.testing.assert_allclose(where[0], [centre[0], centre[1], -0.001], atol=1e-6)
+    lifted = centre + np.array([0, 0, 0.003], np.float32)
+    assert np.all(np.asarray(sphere(lifted, np.eye(3, dtype=np.float32), flat())[0]) > 0)
+
+
+def test_a_foot_in_a_crease_touches_both_sides(limbs):
+    """A valley along y (the ground rising 0.2 either side of the grid line x = x0): a foot
+    sunk into it touches both slopes, each along its own normal, at the same depth."""
+    sphere, r, _, _ = limbs
+    x, y = grid_xy(*AT)
+    h = np.tile(0.2 * np.abs(terrain.grid_x() - x), (terrain.NROW, 1)).astype(np.float32)
+    a = np.arctan(0.2)
+    centre = np.array([x, y + 0.05, (r - 0.002) / np.cos(a)], np.float32)
+    dist, _, frame = (np.asarray(v) for v in sphere(centre, np.eye(3, dtype=np.float32), h))
+    np.testing.assert_allclose(dist, -0.002, atol=1e-5)
+    normals = frame[:, 0]
+    np.testing.assert_allclose(np.sort(normals[:, 0]), [-np.sin(a), np.sin(a)], atol=1e-5)
+    np.testing.assert_allclose(normals[:, 2], np.cos(a), atol=1e-5)
+
+
+def test_a_shin_lying_on_the_ground_touches_at_both_ends(limbs):
+    _, _, capsule, (r, half) = limbs
+    x, y = grid_xy(*AT)
+    lying = rot_y(np.pi / 2) @ rot_z(0.0)        # its axis (local z) along x
+    centre = np.array([x + 0.04, y + 0.03, r - 0.001], np.float32)
+    dist, where, frame = (np.asarray(v) for v in capsule(centre, lying, flat()))
+    np.testing.assert_allclose(dist, -0.001, atol=1e-6)
+    np.testing.assert_allclose(np.sort(where[:, 0]), [centre[0] - half, centre[0] + half], atol=1e-6)
+    np.testing.assert_allclose(frame[:, 0], np.tile([0, 0, 1.0], (2, 1)), atol=1e-6)
+    upright = np.array([x + 0.04, y + 0.03, half + r - 0.001], np.float32)
+    d2 = np.asarray(capsule(upright, np.eye(3, dtype=np.float32), flat())[0])
+    assert d2.min() == pytest.approx(-0.001, abs=1e-6) and d2.max() > 0.05   # its top end clear
+
+
+def test_limb_points_have_two_contacts_a_pair_in_the_data():
+    """`mjx.make_data` inside `colliding(limbs="points")` (as `rollout.initial_data` makes it)
+    has 2 contacts for each limb's pair, against MJX's 4: 22 contacts and 96 rows, not 40 and
+    168 (the plane's: 17 and 76)."""
+    mx = evolution._default_model(Config(terrain="rough"))
+    sizes = {}
+    for limbs in rough_contact.LIMB_CONTACTS:
+        cfg = Config(terrain="rough", limb_contact=limbs)
+        d = rollout.initial_data(cfg, mx, 1)
+        sizes[limbs] = (d._impl.contact.dist.shape[0], d._impl.efc_J.shape[0])
+    assert sizes == {"mjx": (40, 168), "points": (22, 96)}
+    assert mjx.make_data(mx)._impl.contact.dist.shape[0] == 40   # outside: MJX's own again
+
+
+def test_limb_contact_is_checked_and_runs():
+    with pytest.raises(ConfigError, match="limb_contact"):
+        Config(terrain="rough", limb_contact="capsules")
+    with pytest.raises(ConfigError, match="limb_contact.*terrain='flat'"):
+        Config(limb_contact="points")
+    with pytest.raises(ConfigError, match="limb_contact.*impl='warp'"):
+        Config(terrain="rough", limb_contact="points", impl="warp")
+    cfg = dataclasses.replace(TINY, terrain="rough", rough_height=0.04, trial_seconds=0.3)
+    pert = rollout.no_perturbation(2)
+    out = {}
+    for limbs in rough_contact.LIMB_CONTACTS:
+        c = dataclasses.replace(cfg, limb_contact=limbs)
+        mx = evolution._default_model(c)
+        out[limbs] = np.asarray(rollout.simulate(c, mx, body.physics_from_config(c),
+                                                 jnp.zeros((2, c.genome_size)), pert).distance)
+    assert np.all(np.isfinite(out["points"])) and not np.array_equal(out["mjx"], out["points"])
