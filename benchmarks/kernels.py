@@ -24,7 +24,7 @@ sys.path.insert(0, str(ROOT / "benchmarks"))
 import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 
-from mjx_quad import Config, body, ga, rollout  # noqa: E402
+from mjx_quad import Config, body, ga, rollout, rough_contact  # noqa: E402
 from mjx_quad.cli import parse_assignments  # noqa: E402
 from mjx_quad.config import TIMESTEP  # noqa: E402
 from mujoco import mjx  # noqa: E402  (after mjx_quad, which hides MJX's Warp notice)
@@ -115,7 +115,8 @@ def main():
                 d = d0.replace(qpos=q, ctrl=jnp.full((8,), 0.5))
                 return jax.lax.scan(lambda d, _: (step(m, d), None), d, None,
                                     length=STEPS)[0].qpos
-            return jax.vmap(one)(q)
+            with rough_contact.colliding(cfg.box_contact, cfg.limb_contact):
+                return jax.vmap(one)(q)
         return run
 
     dev = jax.devices()[0]

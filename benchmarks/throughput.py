@@ -25,7 +25,7 @@ import jax.numpy as jnp  # noqa: E402
 import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 
-from mjx_quad import Config, body, ga, rollout, solver_loop, sweep, xla  # noqa: E402
+from mjx_quad import Config, body, ga, rollout, rough_contact, solver_loop, sweep, xla  # noqa: E402
 from mjx_quad.cli import parse_assignments  # noqa: E402
 from mjx_quad.config import TIMESTEP  # noqa: E402
 from mujoco import mjx  # noqa: E402  (after mjx_quad, which hides MJX's Warp notice)
@@ -71,7 +71,7 @@ def start_states(batch: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
 
 def raw_step(cfg, batch, steps, repeats):
     """`mjx.step` alone with a fixed control, vmapped over robots like `rollout.simulate`,
-    from `start_states` under the config's physics."""
+    from `start_states` under the config's physics (and its rough-ground collisions)."""
     mx0 = rollout.make_mjx_model(cfg)   # MJX-Warp's Data room is keyed to this model
     mx = body.apply_physics(mx0, body.physics_from_config(cfg))
     q, v = start_states(batch)
@@ -85,7 +85,8 @@ def raw_step(cfg, batch, steps, repeats):
             d = d0.replace(qpos=q, qvel=v, ctrl=u)
             return jax.lax.scan(lambda d, _: (mjx.step(mx, d), None), d, None, length=steps,
                                 unroll=cfg.unroll)[0].qpos
-        return jax.vmap(one)(q, v)
+        with rough_contact.colliding(cfg.box_contact, cfg.limb_contact):
+            return jax.vmap(one)(q, v)
 
     return measure(run, jnp.asarray(q), jnp.asarray(v), repeats=repeats)
 
