@@ -361,20 +361,15 @@ def _validate(c: Config) -> None:
     if c.terrain == "flat" and c.rough_height != ROUGH_HEIGHT:
         _fail("rough_height", c.rough_height,
               f"left at {ROUGH_HEIGHT} with terrain='flat' (set terrain='rough' for bumps)")
-    if c.box_contact not in BOX_CONTACTS:
-        _fail("box_contact", c.box_contact, f"one of {BOX_CONTACTS}")
-    if c.box_contact != "mjx" and c.terrain != "rough":
-        _fail("box_contact", c.box_contact,
-              "'mjx' with terrain='flat' (it changes only the torso's contact with rough ground)")
-    if c.box_contact != "mjx" and c.impl != "jax":
-        _fail("box_contact", c.box_contact, "'mjx' with impl='warp' (it patches MJX-JAX's collision)")
-    if c.limb_contact not in LIMB_CONTACTS:
-        _fail("limb_contact", c.limb_contact, f"one of {LIMB_CONTACTS}")
-    if c.limb_contact != "mjx" and c.terrain != "rough":
-        _fail("limb_contact", c.limb_contact,
-              "'mjx' with terrain='flat' (it changes only the limbs' contacts with rough ground)")
-    if c.limb_contact != "mjx" and c.impl != "jax":
-        _fail("limb_contact", c.limb_contact, "'mjx' with impl='warp' (it patches MJX-JAX's collision)")
+    for field, choices, whose in (("box_contact", BOX_CONTACTS, "the torso's contact"),
+                                  ("limb_contact", LIMB_CONTACTS, "the limbs' contacts")):
+        v = getattr(c, field)
+        if v not in choices:
+            _fail(field, v, f"one of {choices}")
+        if v != "mjx" and c.terrain != "rough":
+            _fail(field, v, f"'mjx' with terrain='flat' (it changes only {whose} with rough ground)")
+        if v != "mjx" and c.impl != "jax":
+            _fail(field, v, "'mjx' with impl='warp' (it patches MJX-JAX's collision)")
     if c.head_mass is not None and (not _is_num(c.head_mass) or not 0 < c.head_mass <= HEAD_MAX):
         _fail("head_mass", c.head_mass, f"None (the asset's head) or a mass in (0, {HEAD_MAX}] kg")
     lo, hi = LEG_SCALE_RANGE

@@ -98,8 +98,9 @@ INVALID = {
     # on the default flat terrain, any bump height but the default is refused, not silently unused
     "rough_height": st.one_of(_bad_nonneg, st.floats(0.1000001, 10),
                               st.floats(0, 0.1).filter(lambda v: v != 0.02)),
-    # on the default flat terrain the torso's rough-ground collision can only be MJX's own
-    "box_contact": st.one_of(_text_not_in(("mjx",)), st.none(), st.integers()),
+    # on the default flat terrain the rough-ground collisions can only be MJX's own
+    **{f: st.one_of(_text_not_in(("mjx",)), st.none(), st.integers())
+       for f in ("box_contact", "limb_contact")},
     "head_mass": st.one_of(st.floats(-1e6, 0.0), st.floats(5.0000001, 1e6), st.just(math.nan),
                            st.just(math.inf), st.booleans(), st.text(max_size=3)),
     "leg_scale": st.one_of(st.floats(-1e6, 0.4999999), st.floats(2.0000001, 1e6), st.just(math.nan),

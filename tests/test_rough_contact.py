@@ -168,18 +168,19 @@ def test_the_config_picks_the_collider_in_mjxs_collision_stage(setup):
     assert out["points"].min() < 0 and not np.allclose(out["mjx"], out["points"])
 
 
-def test_box_contact_is_checked():
-    with pytest.raises(ConfigError, match="box_contact"):
-        Config(terrain="rough", box_contact="spheres")
-    with pytest.raises(ConfigError, match="box_contact.*terrain='flat'"):
-        Config(box_contact="points")
-    with pytest.raises(ConfigError, match="box_contact.*impl='warp'"):
-        Config(terrain="rough", box_contact="points", impl="warp")
-    a = Config(terrain="rough", box_contact="points")
+@pytest.mark.parametrize("field", ["box_contact", "limb_contact"])
+def test_contact_settings_are_checked(field):
+    with pytest.raises(ConfigError, match=field):
+        Config(terrain="rough", **{field: "spheres"})
+    with pytest.raises(ConfigError, match=f"{field}.*terrain='flat'"):
+        Config(**{field: "points"})
+    with pytest.raises(ConfigError, match=f"{field}.*impl='warp'"):
+        Config(terrain="rough", impl="warp", **{field: "points"})
+    a = Config(terrain="rough", **{field: "points"})
     assert evolution._program_config(a) != evolution._program_config(
-        dataclasses.replace(a, box_contact="mjx"))
-    assert Config.from_dict({k: v for k, v in Config().to_dict().items()
-                             if k != "box_contact"}).box_contact == "mjx"
+        dataclasses.replace(a, **{field: "mjx"}))
+    older = Config.from_dict({k: v for k, v in Config().to_dict().items() if k != field})
+    assert getattr(older, field) == "mjx"      # a run saved before the field: MJX's own
 
 
 def test_a_trial_whose_torso_stays_clear_is_the_same_to_the_bit():
@@ -279,13 +280,7 @@ def test_limb_points_have_two_contacts_a_pair_in_the_data():
     assert mjx.make_data(mx)._impl.contact.dist.shape[0] == 40   # outside: MJX's own again
 
 
-def test_limb_contact_is_checked_and_runs():
-    with pytest.raises(ConfigError, match="limb_contact"):
-        Config(terrain="rough", limb_contact="capsules")
-    with pytest.raises(ConfigError, match="limb_contact.*terrain='flat'"):
-        Config(limb_contact="points")
-    with pytest.raises(ConfigError, match="limb_contact.*impl='warp'"):
-        Config(terrain="rough", limb_contact="points", impl="warp")
+def test_a_rough_trial_runs_with_the_limbs_by_points():
     cfg = dataclasses.replace(TINY, terrain="rough", rough_height=0.04, trial_seconds=0.3)
     pert = rollout.no_perturbation(2)
     out = {}
