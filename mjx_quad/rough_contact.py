@@ -192,7 +192,7 @@ def _on_segment(p, a, b):
 
 def _sphere_triangles(centre, r, a, b, c):
     """A sphere against each triangle: distance (negative inside), contact point, normal (ground
-    to sphere). A centre below a triangle's plane counts only over that triangle (elsewhere a
+    to sphere), and the triangle's own normal. A centre below a triangle's plane counts only over that triangle (elsewhere a
     neighbour holds it)."""
     n = jnp.cross(b - a, c - a)
     n = n / jnp.linalg.norm(n, axis=-1, keepdims=True)
@@ -212,7 +212,7 @@ def _sphere_triangles(centre, r, a, b, c):
     toward = (centre - q) / jnp.maximum(gap, 1e-9)[:, None]
     dist = jnp.where(over, s - r, jnp.where(s >= 0, gap - r, FAR))
     normal = jnp.where(over[:, None], n, toward)
-    return dist, centre - normal * (r + dist / 2)[:, None], normal
+    return dist, centre - normal * (r + dist / 2)[:, None], normal, n
 
 
 def _world(h, dist, p, n):
@@ -221,14 +221,18 @@ def _world(h, dist, p, n):
 
 def sphere_heightfield(h, s, subgrid_size):
     """2 contacts of a sphere (MJX's `GeomInfo`) with the height field `h`: its deepest triangle
-    and the next within 1 mm of it (else distance `FAR`)."""
+    and the next within 1 mm of it on another slope (else distance `FAR`). There is no ground
+    beyond the field's edge (`terrain`): a sphere past it meets only the edge's triangles."""
     centre, r = h.mat.T @ (s.pos - h.pos), s.size[0]
-    dist, p, n = _sphere_triangles(centre, r, *_cell_triangles(h, centre, r, subgrid_size))
+    dist, p, n, plane = _sphere_triangles(centre, r, *_cell_triangles(h, centre, r, subgrid_size))
     i = jnp.argmin(dist)
     j = jnp.argmin(dist.at[i].set(jnp.inf))
     idx = jnp.array([i, j])
     d = dist[idx]
-    d = d.at[1].set(jnp.where(d[1] < jnp.minimum(0.0, d[0] + WINDOW), d[1], FAR))
+    # a second side is a crease's other slope: not a triangle in the same plane (flat ground seen
+    # across an edge), nor the same edge or vertex seen from its other triangles
+    other = (jnp.dot(plane[i], plane[j]) < 1 - 1e-5) & (jnp.dot(n[i], n[j]) < 1 - 1e-6)
+    d = d.at[1].set(jnp.where((d[1] < jnp.minimum(0.0, d[0] + WINDOW)) & other, d[1], FAR))
     return _world(h, d, p[idx], n[idx])
 
 
@@ -240,7 +244,7 @@ def capsule_heightfield(h, cap, subgrid_size):
     tri = _cell_triangles(h, centre, r + half, subgrid_size)
     out = []
     for end in (-1.0, 1.0):
-        dist, p, n = _sphere_triangles(centre + end * half * mat[:, 2], r, *tri)
+        dist, p, n, _ = _sphere_triangles(centre + end * half * mat[:, 2], r, *tri)
         i = jnp.argmin(dist)
         out.append((dist[i], p[i], n[i]))
     return _world(h, *(jnp.stack(x) for x in zip(*out)))

@@ -237,6 +237,35 @@ def test_a_foot_on_flat_ground_has_one_contact_under_it(limbs):
     assert np.all(np.asarray(sphere(lifted, np.eye(3, dtype=np.float32), flat())[0]) > 0)
 
 
+@pytest.mark.parametrize("where", ["diagonal", "grid line", "grid point"])
+def test_a_foot_on_an_edge_of_flat_ground_has_one_contact(limbs, where):
+    """On a cell's diagonal, a grid line or a grid point, every triangle there finds the same
+    point and normal: that is one contact, not two."""
+    sphere, r, _, _ = limbs
+    x, y = grid_xy(*AT)
+    off = {"diagonal": (0.04, 0.04), "grid line": (0.0, 0.04), "grid point": (0.0, 0.0)}[where]
+    centre = np.array([x + off[0], y + off[1], r - 0.002], np.float32)
+    dist = np.asarray(sphere(centre, np.eye(3, dtype=np.float32), flat())[0])
+    assert dist[0] == pytest.approx(-0.002, abs=1e-6) and dist[1] == rough_contact.FAR
+
+
+def test_a_foot_just_off_a_diagonal_is_pushed_up_only(limbs):
+    """Sunk 0.3 mm, 0.1 mm from a diagonal: the neighbour triangle's edge point is nearly as
+    close but under the centre's plane; only the upward contact counts. Lifted 0.5 mm: none."""
+    sphere, r, _, _ = limbs
+    x, y = grid_xy(*AT)
+    e = 0.0001 / np.sqrt(2)
+    for z, touching in ((r - 0.0003, True), (r + 0.0005, False)):
+        centre = np.array([x + 0.05 - e, y + 0.05 + e, z], np.float32)
+        dist, _, frame = (np.asarray(v) for v in sphere(centre, np.eye(3, dtype=np.float32),
+                                                        flat()))
+        assert dist[1] == rough_contact.FAR
+        if touching:
+            assert dist[0] < 0 and frame[0, 0, 2] > 0.999
+        else:
+            assert dist[0] > 0
+
+
 def test_a_foot_in_a_crease_touches_both_sides(limbs):
     """A valley along y (the ground rising 0.2 either side of the grid line x = x0): a foot
     sunk into it touches both slopes, each along its own normal, at the same depth."""
