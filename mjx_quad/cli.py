@@ -260,7 +260,10 @@ def world(c) -> str:
     line = (f"floor friction {c.friction:g}, pitch {c.pitch:g}, joint strength "
             f"{c.joint_strength:g} N m")
     if c.terrain == "rough":
-        line += f", rough ground (bumps up to {c.rough_height:g} m)"
+        by_points = [w for w, v in (("torso", c.box_contact), ("limbs", c.limb_contact))
+                     if v == "points"]
+        line += (f", rough ground (bumps up to {c.rough_height:g} m"
+                 + (f"; {' and '.join(by_points)} colliding by points" if by_points else "") + ")")
     if c.carpet_at is not None:
         line += f", carpet of friction {c.carpet_friction:g} from x = {c.carpet_at:g} m"
     if c.head_mass is not None:

@@ -71,6 +71,10 @@ def test_cli_evolve_writes_result(tmp_path, capsys):
     assert "floor friction 0.2, pitch 0, joint strength 1 N m\n" in capsys.readouterr().out
     carpet = dataclasses.replace(TINY, carpet_at=0.5, carpet_friction=1.5)
     assert cli.world(carpet).endswith(", carpet of friction 1.5 from x = 0.5 m")
+    rough = dataclasses.replace(TINY, terrain="rough", rough_height=0.03)
+    assert cli.world(rough).endswith(", rough ground (bumps up to 0.03 m)")
+    assert cli.world(dataclasses.replace(rough, box_contact="points", limb_contact="points")).endswith(
+        ", rough ground (bumps up to 0.03 m; torso and limbs colliding by points)")
     shaped = dataclasses.replace(TINY, head_mass=1.0, leg_scale=1.25)
     assert cli.world(shaped).endswith(", head of 1 kg (the asset's 0.5), legs 1.25x the asset's")
     # the last line's whole-process seconds: at least evolve's own, and read on Linux
