@@ -115,7 +115,7 @@ def main():
                 d = d0.replace(qpos=q, ctrl=jnp.full((8,), 0.5))
                 return jax.lax.scan(lambda d, _: (step(m, d), None), d, None,
                                     length=STEPS)[0].qpos
-            with rough_contact.colliding(cfg.box_contact, cfg.limb_contact):
+            with rough_contact.colliding_as(cfg):
                 return jax.vmap(one)(q)
         return run
 

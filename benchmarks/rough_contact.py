@@ -1,8 +1,9 @@
 """Do the cheaper collisions with rough ground (`Config.box_contact="points"`, the torso's, and
-`limb_contact="points"`, the head's, shins' and feet's) keep the walking physics? Saved walkers (result directories, or every champion of a sweep directory)
-re-tried over the same perturbed trials (each on its own terrain) on the C engine (MuJoCo's own
-height-field collision, the reference), on MJX with MJX's own collisions, with the torso's by
-points and with every pair's by points. Single trajectories are chaotic, so the table compares means; the paired difference of
+`limb_contact="points"`, the head's, shins' and feet's) keep the walking physics? Saved walkers
+(result directories, or every champion of a sweep directory) re-tried over the same perturbed
+trials (each on its own terrain) on the C engine (MuJoCo's own height-field collision, the
+reference), on MJX with MJX's own collisions, with the torso's by points and with every pair's by
+points. Single trajectories are chaotic, so the table compares means; the paired difference of
 each MJX collision from the C engine is over the same trials. Prints one table.
 
     python benchmarks/rough_contact.py examples/walk-h100-seed3 --height 0.03 --retrials 16

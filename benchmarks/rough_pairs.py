@@ -1,7 +1,7 @@
 """What each of the robot's contact pairs costs on rough ground (issue 4's rough-ground
 throughput): MJX's raw step (`mjx.step`, vmapped, in a `lax.scan`) of the asset on the height
-field with all its pairs, with the torso's pair colliding by points (`mjx_quad.rough_contact`), and the limbs' too, and
-with some pairs deleted from the model, against the paper's plane.
+field with all its pairs, with the torso's pair colliding by points (`mjx_quad.rough_contact`),
+with the limbs' too, and with some pairs deleted from the model, against the paper's plane.
 The robots start standing at x = 1 m, where the bumps have their full height, raised by that
 height. Prints one table (robot-steps/s after compile, the median of 3 calls).
 
@@ -65,20 +65,18 @@ def main():
     for name, ground, drop, box in VARIANTS:
         m = model(ground, drop, a.height)
         mx = mjx.put_model(m)
-        with rough_contact.colliding(*box):     # the collisions' contact count
-            d = mjx.make_data(m)
-        d = d.replace(qpos=jnp.asarray(qpos0))
-        ds = jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x, (a.batch,) + x.shape), d)
 
         def run(ds, mx=mx):
             step = jax.vmap(lambda x: mjx.step(mx, x))
             return jax.lax.scan(lambda c, _: (step(c), None), ds, None, length=a.steps)[0]
 
         fn = jax.jit(run)
-        t0 = time.perf_counter()
-        with rough_contact.colliding(*box):
+        with rough_contact.colliding(*box):     # the Data's contact count, and the trace
+            d = mjx.make_data(m).replace(qpos=jnp.asarray(qpos0))
+            ds = jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x, (a.batch,) + x.shape), d)
+            t0 = time.perf_counter()
             jax.block_until_ready(fn(ds))
-        compile_s = time.perf_counter() - t0
+            compile_s = time.perf_counter() - t0
         times = []
         for _ in range(3):
             t0 = time.perf_counter()

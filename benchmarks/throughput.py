@@ -85,7 +85,7 @@ def raw_step(cfg, batch, steps, repeats):
             d = d0.replace(qpos=q, qvel=v, ctrl=u)
             return jax.lax.scan(lambda d, _: (mjx.step(mx, d), None), d, None, length=steps,
                                 unroll=cfg.unroll)[0].qpos
-        with rough_contact.colliding(cfg.box_contact, cfg.limb_contact):
+        with rough_contact.colliding_as(cfg):
             return jax.vmap(one)(q, v)
 
     return measure(run, jnp.asarray(q), jnp.asarray(v), repeats=repeats)

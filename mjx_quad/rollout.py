@@ -209,7 +209,7 @@ def initial_data(cfg, mx, batch: int):
     gets the contact and constraint room that MJX-JAX allocates for one robot, for each robot of
     the batch (and of every run, inside a vmap over `RUNS_AXIS`)."""
     if cfg.impl == "jax":
-        with rough_contact.colliding(cfg.box_contact, cfg.limb_contact):   # its contact count
+        with rough_contact.colliding_as(cfg):   # its contact count
             return mjx.make_data(mx)
     if id(mx) not in _WARP_NATIVE:
         raise ValueError("an impl='warp' model must come from rollout.make_mjx_model")
@@ -277,7 +277,7 @@ def physics_step(cfg, m, d, u, carpet_mu=None):
     carpet of friction `carpet_mu` from `cfg.carpet_at` on, if the config lays one."""
     if cfg.carpet_at is not None:
         m = body.on_carpet(m, d.geom_xpos, cfg.carpet_at, carpet_mu)
-    with rough_contact.colliding(cfg.box_contact, cfg.limb_contact):
+    with rough_contact.colliding_as(cfg):
         return solver_loop.step(m, d.replace(ctrl=u), cfg.unroll_solver, cfg.line_search,
                                 cfg.fused_newton, cfg.static_sums)
 

@@ -23,8 +23,9 @@ more than half its height; unlike MJX's prisms, there is no internal face to be 
 so MJX's guard against normals that point down (its "cracks") is not copied.
 
 A sphere (head, foot) meets each triangle of the cells around it at the triangle's closest point
-to its centre; its 2 deepest triangles within 1 mm of each other are its contacts (two, so that a
-foot in a crease between two triangles has both). A capsule (shin) is its two end spheres, one
+to its centre; its contacts are the deepest, and one more within 1 mm of it on another slope (so
+that a foot in a crease between two triangles has both; on one plane, or an edge or vertex seen
+from each of its triangles, it is one contact). A capsule (shin) is its two end spheres, one
 contact each, as MJX's capsule meets a plane. So the limbs have 2 contacts a pair instead of
 MJX's 4: 22 contacts and 96 constraint rows a robot instead of 40 and 168 (the plane: 17 and
 76), which the solver's cost follows. A capsule's middle resting on a peak with both ends clear
@@ -88,6 +89,22 @@ def _grid(h):
     return _Heights(h), (-h.size[0], -h.size[1]), (dx, dy)
 
 
+def _around(h, centre, reach, cells):
+    """Column and row indices (cells[0] * cells[1],) of the grid points from `reach` before
+    `centre` on, as MJX sizes a geom's subgrid (`cells`); not clipped to the field."""
+    _, origin, (dx, dy) = _grid(h)
+    c0 = jnp.floor((centre[0] - reach - origin[0]) / dx).astype(jnp.int32)
+    r0 = jnp.floor((centre[1] - reach - origin[1]) / dy).astype(jnp.int32)
+    return (c0 + jnp.tile(jnp.arange(cells[0]), cells[1]),
+            r0 + jnp.repeat(jnp.arange(cells[1]), cells[0]))
+
+
+def _vertex(h, c, r):
+    """Grid points (c, r) of the field `h`, in its frame (n, 3)."""
+    heights, origin, (dx, dy) = _grid(h)
+    return jnp.stack([c * dx + origin[0], r * dy + origin[1], heights[r, c]], axis=-1)
+
+
 def ground_under(h, xy):
     """Height (m) and unit normal of the height field `h` at points `xy` (n, 2) of its frame,
     on MuJoCo's two triangles a cell; and whether each point is over the field."""
@@ -112,15 +129,9 @@ def _box_points(h, pos, mat, half):
 
 def _grid_points(h, pos, mat, half, cells):
     """The height field's grid points around the box against it: (cells[0] * cells[1], ...)."""
-    heights, origin, (dx, dy) = _grid(h)
-    reach = jnp.linalg.norm(half)
-    c0 = jnp.floor((pos[0] - reach - origin[0]) / dx).astype(jnp.int32)
-    r0 = jnp.floor((pos[1] - reach - origin[1]) / dy).astype(jnp.int32)
-    cs = c0 + jnp.tile(jnp.arange(cells[0]), cells[1])
-    rs = r0 + jnp.repeat(jnp.arange(cells[1]), cells[0])
+    cs, rs = _around(h, pos, jnp.linalg.norm(half), cells)
     on = (cs >= 0) & (cs < h.ncol) & (rs >= 0) & (rs < h.nrow)
-    ci, ri = jnp.clip(cs, 0, h.ncol - 1), jnp.clip(rs, 0, h.nrow - 1)
-    g = jnp.stack([ci * dx + origin[0], ri * dy + origin[1], heights[ri, ci]], axis=-1)
+    g = _vertex(h, jnp.clip(cs, 0, h.ncol - 1), jnp.clip(rs, 0, h.nrow - 1))
     q = (g - pos) @ mat            # in the box's frame
     room = half - jnp.abs(q)       # (n, 3): how far inside, through each pair of faces
     inside = on & jnp.all(room > 0, axis=-1)
@@ -168,16 +179,10 @@ def box_heightfield(h, box, subgrid_size):
 def _cell_triangles(h, centre, reach, cells):
     """The triangles (a, b, c), each (2 * cells[0] * cells[1], 3), of the cells around `centre`
     that a geom reaching `reach` from it can touch, counter-clockwise seen from above."""
-    heights, origin, (dx, dy) = _grid(h)
-    c0 = jnp.floor((centre[0] - reach - origin[0]) / dx).astype(jnp.int32)
-    r0 = jnp.floor((centre[1] - reach - origin[1]) / dy).astype(jnp.int32)
-    cs = jnp.clip(c0 + jnp.tile(jnp.arange(cells[0]), cells[1]), 0, h.ncol - 2)
-    rs = jnp.clip(r0 + jnp.repeat(jnp.arange(cells[1]), cells[0]), 0, h.nrow - 2)
-
-    def vert(c, r):
-        return jnp.stack([c * dx + origin[0], r * dy + origin[1], heights[r, c]], axis=-1)
-
-    p00, p10, p01, p11 = vert(cs, rs), vert(cs + 1, rs), vert(cs, rs + 1), vert(cs + 1, rs + 1)
+    cs, rs = _around(h, centre, reach, cells)
+    cs, rs = jnp.clip(cs, 0, h.ncol - 2), jnp.clip(rs, 0, h.nrow - 2)
+    p00, p10 = _vertex(h, cs, rs), _vertex(h, cs + 1, rs)
+    p01, p11 = _vertex(h, cs, rs + 1), _vertex(h, cs + 1, rs + 1)
     # MuJoCo's two triangles a cell: (00, 11, 01) and (00, 10, 11)
     return (jnp.concatenate([p00, p00]), jnp.concatenate([p11, p10]),
             jnp.concatenate([p01, p11]))
@@ -192,8 +197,8 @@ def _on_segment(p, a, b):
 
 def _sphere_triangles(centre, r, a, b, c):
     """A sphere against each triangle: distance (negative inside), contact point, normal (ground
-    to sphere), and the triangle's own normal. A centre below a triangle's plane counts only over that triangle (elsewhere a
-    neighbour holds it)."""
+    to sphere), and the triangle's own normal. A centre below a triangle's plane counts only
+    over that triangle (elsewhere a neighbour holds it)."""
     n = jnp.cross(b - a, c - a)
     n = n / jnp.linalg.norm(n, axis=-1, keepdims=True)
     s = jnp.sum((centre - a) * n, -1)
@@ -308,3 +313,8 @@ def colliding(box: str = "mjx", limbs: str = "mjx"):
         _install()
     with _state.set(box=box, limbs=limbs):
         yield
+
+
+def colliding_as(cfg):
+    """`colliding` as the config `cfg` asks (`box_contact`, `limb_contact`)."""
+    return colliding(cfg.box_contact, cfg.limb_contact)
