@@ -95,8 +95,9 @@ def linesearch(m, d, ctx):
     exact minimum along `ctx.search`."""
     from mujoco.mjx._src import support
     impl = d._impl
+    from mjx_quad import lanes
     mv = support.mul_m(m, d, ctx.search)
-    jv = impl.efc_J @ ctx.search
+    jv = lanes.mul_j(impl.efc_J, ctx.search) if "matvec" in lanes.parts() else impl.efc_J @ ctx.search
     always = jnp.arange(jv.shape[0]) < impl.ne + impl.nf
     gauss_lin = jnp.dot(ctx.search, ctx.Ma) - jnp.dot(ctx.search, d.qfrc_smooth)
     gauss_quad = 0.5 * jnp.dot(ctx.search, mv)

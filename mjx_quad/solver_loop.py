@@ -41,13 +41,14 @@ import jax
 import jax.numpy as jnp
 
 from mjx_quad import line_search as exact_ls
-from mjx_quad import newton, static_sums, tracing
+from mjx_quad import lanes, newton, static_sums, tracing
 from mjx_quad.config import LINE_SEARCHES
 from mjx_quad.mjx_import import mjx
 
 _state = tracing.Settings(trips=None, straight=False, exact=False, fused=None)
 _ZOOM = None   # MJX's own line search, once installed
 _GRADIENT = None   # MJX's own gradient update, once installed
+_CONSTRAINT = None   # MJX's own constraint update, once installed
 _SOLVE = None   # MJX's own solver, once installed
 _FACTOR_M = _SOLVE_M = None   # MJX's own mass-matrix factorisation and solve, once installed
 
@@ -102,7 +103,18 @@ def _linesearch(m, d, ctx):
 def _update_gradient(m, d, ctx):
     if _state.fused == "gradient":
         return newton.update_gradient(m, d, ctx)
+    parts = lanes.parts() & {"cholesky", "hessian"}
+    if (_state.fused is None and parts
+            and m.opt.solver == mjx.SolverType.NEWTON and m.opt.cone == mjx.ConeType.PYRAMIDAL):
+        return lanes.update_gradient(m, d, ctx, parts)
     return _GRADIENT(m, d, ctx)
+
+
+def _update_constraint(m, d, ctx):
+    if (_state.fused is None and "matvec" in lanes.parts() and m.impl == mjx.Impl.JAX
+            and exact_ls.supports(m) is None):
+        return lanes.update_constraint(m, d, ctx)
+    return _CONSTRAINT(m, d, ctx)
 
 
 def _solve(m, d):
@@ -119,15 +131,24 @@ def _mass_fused(m) -> bool:
     return _state.fused is not None and not support.is_sparse(m)
 
 
+def _mass_lanes(m) -> bool:
+    from mujoco.mjx._src import support
+    return _state.fused is None and "mass" in lanes.parts() and not support.is_sparse(m)
+
+
 def _factor_m(m, d):
     if _mass_fused(m):
         return d   # `_solve_m` factorises as it solves; qLD is left as it was
+    if _mass_lanes(m):
+        return d.tree_replace({"_impl.qLD": lanes.factor(d._impl.M)})
     return _FACTOR_M(m, d)
 
 
 def _solve_m(m, d, x):
     if _mass_fused(m):
         return newton.solve_mass(d._impl.M, x)
+    if _mass_lanes(m):
+        return lanes.solve_factored(d._impl.qLD, x)
     return _SOLVE_M(m, d, x)
 
 
@@ -148,7 +169,7 @@ def _install_mass() -> None:
 
 
 def _install() -> bool:
-    global _ZOOM, _GRADIENT, _SOLVE
+    global _ZOOM, _GRADIENT, _SOLVE, _CONSTRAINT
     try:
         from mujoco.mjx._src import solver
     except ImportError:
@@ -158,11 +179,14 @@ def _install() -> bool:
         return True
     if (getattr(solver, "jax", None) is not jax or not callable(getattr(solver, "solve", None))
             or not callable(getattr(solver, "_linesearch", None))
-            or not callable(getattr(solver, "_update_gradient", None))):
+            or not callable(getattr(solver, "_update_gradient", None))
+            or not callable(getattr(solver, "_update_constraint", None))):
         return False
     _ZOOM, _GRADIENT, _SOLVE = solver._linesearch, solver._update_gradient, solver.solve
+    _CONSTRAINT = solver._update_constraint
     solver._linesearch, solver._update_gradient, solver.solve = (_linesearch, _update_gradient,
                                                                  _solve)
+    solver._update_constraint = _update_constraint
     solver.jax = _Jax()
     return True
 
