@@ -147,9 +147,11 @@ def native(cfg, batch, steps, threads, repeats):
 def settings(cfg, batch: int) -> str:
     """The step's resolved solver settings for a program of `batch` robots."""
     mx = rollout.make_mjx_model(cfg)
-    fused = rollout.resolved(cfg, mx, batch).fused_newton
+    c = rollout.resolved(cfg, mx, batch)
+    fused, lanes = c.fused_newton, c.lanes
     ls = solver_loop.line_search_for(mx, cfg.line_search)
-    return f"ls {ls}, fused {fused}, sums {solver_loop.static_sums_for(mx, cfg.static_sums)}"
+    return (f"ls {ls}, fused {fused}, lanes {lanes}, "
+            f"sums {solver_loop.static_sums_for(mx, cfg.static_sums)}")
 
 
 def revision() -> str:

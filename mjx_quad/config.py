@@ -122,6 +122,10 @@ class Config:
                                          # (mjx_quad.newton; MJX-JAX only; with the zoom search,
                                          # or "gradient", only its linear solves); None: on a
                                          # GPU at up to 2,048 robots a program (1.47x at 30)
+    lanes: bool | None = None            # where the solver is not fused, its Cholesky solves and
+                                         # J v, J' f products as elementwise code (mjx_quad.lanes;
+                                         # same physics to rounding); None: on a GPU from 4,096
+                                         # robots a program (1.18x at 16,384, H100)
     static_sums: bool | None = None      # MJX-JAX's sums up the body tree as additions, not
                                          # scatter-adds (mjx_quad.static_sums; same physics to
                                          # rounding); None: on a GPU (1.59x at batch 30, H100)
@@ -233,7 +237,7 @@ class Config:
 # Fields added after checkpoints were first written, with the value a checkpoint lacking them
 # implies, so that older runs still resume.
 ADDED_FIELDS = {"impl": "jax", "unroll": 1, "unroll_solver": None, "line_search": "zoom",
-                "fused_newton": False, "static_sums": False, "carpet_at": None,
+                "fused_newton": False, "static_sums": False, "lanes": False, "carpet_at": None,
                 "carpet_friction": CARPET_FRICTION, "terrain": "flat", "rough_height": ROUGH_HEIGHT,
                 "box_contact": "mjx", "limb_contact": "mjx",
                 "head_mass": None, "leg_scale": None, "rhythm": "square", "init_tau": INIT_TAU,
@@ -421,6 +425,10 @@ def _validate(c: Config) -> None:
               "True, False, None (on a GPU where it applies) or 'gradient'")
     if c.fused_newton and c.impl != "jax":
         _fail("fused_newton", c.fused_newton, "False with impl='warp' (it patches MJX-JAX's solver)")
+    if c.lanes is not None and not isinstance(c.lanes, bool):
+        _fail("lanes", c.lanes, "True, False or None (on a GPU where the solver is not fused)")
+    if c.lanes and c.impl != "jax":
+        _fail("lanes", c.lanes, "False or None with impl='warp' (it patches MJX-JAX's solver)")
     if c.static_sums is not None and not isinstance(c.static_sums, bool):
         _fail("static_sums", c.static_sums, "True, False or None (on a GPU only)")
     if c.static_sums and c.impl != "jax":

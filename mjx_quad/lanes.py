@@ -1,50 +1,39 @@
-"""The Newton solver's small dense algebra as straight elementwise code (`Config.lanes`).
+"""The Newton solver's small dense solves as straight elementwise code (`Config.lanes`).
 
-MJX-JAX's solver, vmapped over many robots, runs each robot's 14 x 14 algebra as batched library
-calls: a batched GEMM for the Hessian H = M + J' diag(D active) J (76 constraint rows), a batched
-Cholesky factorisation and two batched triangular solves, per gradient update (5 a step), and the
-same for the smooth stage's mass matrix. At 16,384 robots on an H100 the Hessian's GEMM alone is
-about 120 us a call (RESULTS.md session 26), far from what its 70 MB of Jacobians take to read.
-Here the same arithmetic is written per robot as elementwise operations and sums over a
-non-minor axis, so that XLA emits a few fused kernels with one robot's algebra a thread (a
-robot per lane): the Hessian as a multiply-and-sum over the rows, the Cholesky factorisation and
-its substitutions unrolled over the dofs.
+MJX-JAX's solver, vmapped over many robots, runs each robot's 14 x 14 solves as batched library
+calls: a batched Cholesky factorisation and two batched triangular solves per gradient update (5
+a step), the same for the smooth stage's mass matrix, and batched matrix-vector products J v and
+J' f in the line search and the constraint update. At 16,384 robots on an H100 each Cholesky call
+took 88 us (RESULTS.md session 34). Here the same arithmetic is written per robot as elementwise
+operations, so that XLA fuses each into a kernel or two with one robot's algebra a thread (a
+robot per lane): the factorisation and its substitutions unrolled over the dofs, the products as
+multiply-and-sums. The Hessian's own product stays MJX's: as a multiply-and-sum it was 3x slower
+(session 34).
 
-Float32 throughout (the GEMM's sums in another order, and at full precision): a step agrees with
-MJX's to rounding. No atomics, so runs repeat. Meant for wide programs on a GPU, where
-`fused_newton` (one Triton program a robot) stops paying; on a CPU it is slower to compile.
-
-`MJX_QUAD_LANES` (read when a step is traced) is a benchmark knob naming the parts to take, a
-comma-separated subset of `cholesky` (the gradient update's factorisation and solve unrolled),
-`hessian` (its product without MJX's transposed copy), `mass` (the mass matrix's factorisation
-and solve unrolled) and `matvec` (the products J v and J' f of the line search and the
-constraint update as multiply-and-sums); unset or empty: none.
+Float32 throughout: a step agrees with MJX's to rounding. No atomics, so runs repeat. For wide
+programs on a GPU, where `fused_newton` (one Triton program a robot) stops paying: 1.18x a
+rollout at 16,384 robots, 1.10x at 4,096 (H100); the unrolled code compiles about 28 s longer.
 """
 
 from __future__ import annotations
 
-import os
-
-import jax
 import jax.numpy as jnp
 
-PARTS = ("cholesky", "hessian", "mass", "matvec")
-ENV = "MJX_QUAD_LANES"
+from mjx_quad.mjx_import import mjx
 
 
-def parts() -> frozenset[str]:
-    """The parts `ENV` names (read at trace time)."""
-    raw = [p.strip() for p in os.environ.get(ENV, "").split(",") if p.strip()]
-    bad = [p for p in raw if p not in PARTS]
-    if bad:
-        raise ValueError(f"{ENV}={os.environ[ENV]!r}: unknown part(s) {bad}; use {', '.join(PARTS)}")
-    return frozenset(raw)
-
-
-def hessian(mass, jac, weight):
-    """mass + jac' diag(weight) jac, one product of the weighted rows with the rows (MJX's
-    transposes the weighted copy first)."""
-    return mass + jax.lax.dot_general(jac * weight[:, None], jac, (((0,), (0,)), ((), ())))
+def supports(m) -> str | None:
+    """None if the lanes solves apply to the MJX-JAX model `m`, else why not."""
+    if m.opt.solver != mjx.SolverType.NEWTON:
+        return "it needs the Newton solver"
+    if m.opt.cone != mjx.ConeType.PYRAMIDAL:
+        return "it needs pyramidal friction cones (the model has elliptic ones)"
+    impl = m._impl
+    if bool(impl.dof_hasfrictionloss.any()) or bool(impl.tendon_hasfrictionloss.any()):
+        return "it does not handle friction loss (the model has some)"
+    if m.nv > 64:
+        return f"it unrolls the dofs' algebra, at most 64 (the model has {m.nv})"
+    return None
 
 
 def cholesky(a):
@@ -109,19 +98,14 @@ def solve_factored(upper, x):
     return substitute(low, x)
 
 
-def update_gradient(m, d, ctx, parts):
-    """Drop-in for `mujoco.mjx._src.solver._update_gradient` (Newton, pyramidal cones), with
-    the `parts` "hessian" and "cholesky" taken as asked."""
+def update_gradient(m, d, ctx):
+    """Drop-in for `mujoco.mjx._src.solver._update_gradient` (`supports`): MJX's Hessian, its
+    solve unrolled."""
     from mujoco.mjx._src import support
     impl = d._impl
     grad = ctx.Ma - d.qfrc_smooth - ctx.qfrc_constraint
-    mass, jac, weight = support.full_m(m, d), impl.efc_J, impl.efc_D * ctx.active
-    h = hessian(mass, jac, weight) if "hessian" in parts else mass + (jac.T * weight) @ jac
-    h = 0.5 * (h + h.T)
-    if "cholesky" in parts:
-        return ctx.replace(grad=grad, Mgrad=cho_solve(h, grad))
-    return ctx.replace(grad=grad, Mgrad=jax.scipy.linalg.cho_solve(jax.scipy.linalg.cho_factor(h),
-                                                                  grad))
+    h = support.full_m(m, d) + (impl.efc_J.T * (impl.efc_D * ctx.active)) @ impl.efc_J
+    return ctx.replace(grad=grad, Mgrad=cho_solve(0.5 * (h + h.T), grad))
 
 
 def mul_j(jac, v):
@@ -135,8 +119,8 @@ def mul_jt(jac, f):
 
 
 def update_constraint(m, d, ctx):
-    """Drop-in for `mujoco.mjx._src.solver._update_constraint` (pyramidal cones, no friction
-    loss: `line_search.supports`)."""
+    """Drop-in for `mujoco.mjx._src.solver._update_constraint` (`supports`), J' f as a
+    multiply-and-sum."""
     impl = d._impl
     always = jnp.arange(ctx.Jaref.shape[0]) < impl.ne + impl.nf
     active = (ctx.Jaref < 0) | always

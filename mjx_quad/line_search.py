@@ -90,14 +90,13 @@ def minimise(jaref, jv, efc_d, always, gauss_lin, gauss_quad, block: int | None 
     return jnp.clip(alpha, lo, hi)         # rounding may put it a hair outside the bracket
 
 
-def linesearch(m, d, ctx):
+def linesearch(m, d, ctx, mul_j=None):
     """Drop-in for `mujoco.mjx._src.solver._linesearch`: moves `ctx` (qacc, Ma, Jaref) to the
-    exact minimum along `ctx.search`."""
+    exact minimum along `ctx.search`; `mul_j(J, v)` for J v if given (`lanes.mul_j`)."""
     from mujoco.mjx._src import support
     impl = d._impl
-    from mjx_quad import lanes
     mv = support.mul_m(m, d, ctx.search)
-    jv = lanes.mul_j(impl.efc_J, ctx.search) if "matvec" in lanes.parts() else impl.efc_J @ ctx.search
+    jv = impl.efc_J @ ctx.search if mul_j is None else mul_j(impl.efc_J, ctx.search)
     always = jnp.arange(jv.shape[0]) < impl.ne + impl.nf
     gauss_lin = jnp.dot(ctx.search, ctx.Ma) - jnp.dot(ctx.search, d.qfrc_smooth)
     gauss_quad = 0.5 * jnp.dot(ctx.search, mv)

@@ -227,12 +227,14 @@ def robots(batch: int) -> int:
 
 
 def resolved(cfg, mx, batch: int):
-    """`cfg` with `fused_newton=None` decided for a program stepping `batch` robots (and its
-    sweep's runs): see `solver_loop.fused_newton_for`."""
-    if cfg.fused_newton is not None:
-        return cfg
-    fused = solver_loop.fused_newton_for(mx, None, robots(batch))
-    return dataclasses.replace(cfg, fused_newton=fused)
+    """`cfg` with `fused_newton=None` and `lanes=None` decided for a program stepping `batch`
+    robots (and its sweep's runs): see `solver_loop.fused_newton_for` and `lanes_for`."""
+    fused = solver_loop.fused_newton_for(mx, cfg.fused_newton, robots(batch))
+    lanes = cfg.lanes
+    if lanes is None:
+        lanes = solver_loop.lanes_for(mx, None, fused, robots(batch)) if mx.impl == mjx.Impl.JAX \
+            else False
+    return dataclasses.replace(cfg, fused_newton=fused, lanes=lanes)
 
 
 def loop_inputs(m):
@@ -279,7 +281,7 @@ def physics_step(cfg, m, d, u, carpet_mu=None):
         m = body.on_carpet(m, d.geom_xpos, cfg.carpet_at, carpet_mu)
     with rough_contact.colliding_as(cfg):
         return solver_loop.step(m, d.replace(ctrl=u), cfg.unroll_solver, cfg.line_search,
-                                cfg.fused_newton, cfg.static_sums)
+                                cfg.fused_newton, cfg.static_sums, cfg.lanes)
 
 
 def carpet_mu(phys, friction_scale=None):

@@ -22,6 +22,10 @@ the whole solver as one kernel a robot (`newton`; 1.41x more at batch 30), or wi
 search only its linear solves; either way the smooth stage's mass-matrix factorisation and solve
 are one kernel too (`newton.solve_mass`).
 
+`step(..., lanes_on=True)` (`Config.lanes`, on by default on a GPU for programs of at least
+4,096 robots, where the solver is not fused) writes the solver's and the mass matrix's Cholesky solves and the
+J v, J' f products as elementwise code (`lanes`; 1.18x at 16,384 robots on an H100).
+
 `step(..., sums=True)` (`Config.static_sums`, on by default on a GPU) runs MJX's sums up the body
 tree as additions instead of scatter-adds (`static_sums`; 136 -> 88 kernels and 1.59x at batch
 30 on an H100, 1.33x at 16,384).
@@ -45,7 +49,7 @@ from mjx_quad import lanes, newton, static_sums, tracing
 from mjx_quad.config import LINE_SEARCHES
 from mjx_quad.mjx_import import mjx
 
-_state = tracing.Settings(trips=None, straight=False, exact=False, fused=None)
+_state = tracing.Settings(trips=None, straight=False, exact=False, fused=None, lanes=False)
 _ZOOM = None   # MJX's own line search, once installed
 _GRADIENT = None   # MJX's own gradient update, once installed
 _CONSTRAINT = None   # MJX's own constraint update, once installed
@@ -96,23 +100,20 @@ class _Jax:
 
 def _linesearch(m, d, ctx):
     if _state.exact:
-        return exact_ls.linesearch(m, d, ctx)
+        return exact_ls.linesearch(m, d, ctx, lanes.mul_j if _state.lanes else None)
     return _ZOOM(m, d, ctx)
 
 
 def _update_gradient(m, d, ctx):
     if _state.fused == "gradient":
         return newton.update_gradient(m, d, ctx)
-    parts = lanes.parts() & {"cholesky", "hessian"}
-    if (_state.fused is None and parts
-            and m.opt.solver == mjx.SolverType.NEWTON and m.opt.cone == mjx.ConeType.PYRAMIDAL):
-        return lanes.update_gradient(m, d, ctx, parts)
+    if _state.lanes:
+        return lanes.update_gradient(m, d, ctx)
     return _GRADIENT(m, d, ctx)
 
 
 def _update_constraint(m, d, ctx):
-    if (_state.fused is None and "matvec" in lanes.parts() and m.impl == mjx.Impl.JAX
-            and exact_ls.supports(m) is None):
+    if _state.lanes:
         return lanes.update_constraint(m, d, ctx)
     return _CONSTRAINT(m, d, ctx)
 
@@ -133,7 +134,7 @@ def _mass_fused(m) -> bool:
 
 def _mass_lanes(m) -> bool:
     from mujoco.mjx._src import support
-    return _state.fused is None and "mass" in lanes.parts() and not support.is_sparse(m)
+    return _state.lanes and not support.is_sparse(m)
 
 
 def _factor_m(m, d):
@@ -273,8 +274,31 @@ def static_sums_for(m, sums: bool | None) -> bool:
     return sums
 
 
+def _why_not_lanes(m) -> str | None:
+    return _why_not(m, lanes.supports)
+
+
+# The fewest robots stepped together for which `lanes=None` takes `lanes`: measured 1.10x at 4,096
+# robots and 1.18x at 16,384 (H100, session 34), for a compile about 28 s longer; not measured
+# between `FUSED_MAX_ROBOTS` and 4,096, where a short sweep could lose more to the compile.
+LANES_MIN_ROBOTS = 4096
+
+
+def lanes_for(m, on: bool | None, fused: bool | str, robots: int = 1) -> bool:
+    """Whether `step` runs the solver's solves as `lanes` code on model `m` for `on`, where the
+    solver is not `fused`: as given, or for None on a GPU where `m` allows it and at least
+    `LANES_MIN_ROBOTS` `robots` are stepped together."""
+    if fused:
+        return False
+    if on is None:
+        return (jax.default_backend() == "gpu" and robots >= LANES_MIN_ROBOTS
+                and _why_not_lanes(m) is None)
+    return bool(on)
+
+
 def step(m, d, straight: bool | None = False, line_search: str | None = "zoom",
-         fused: bool | str | None = False, sums: bool | None = False):
+         fused: bool | str | None = False, sums: bool | None = False,
+         lanes_on: bool | None = False):
     """`mjx.step`, with MJX-JAX's solver loop as a fixed-trip scan (MJX-Warp: unchanged);
     `straight`: see `fixed_trips`; None: straight when JAX's default backend is a GPU (there 1.29x
     faster at batch 30 and 1.14x at 16,384, H200; on a CPU slower). `line_search`: "zoom" (MJX's)
@@ -283,7 +307,9 @@ def step(m, d, straight: bool | None = False, line_search: str | None = "zoom",
     solver as one kernel a robot (`newton`; with the zoom search, or `fused="gradient"`, only its
     linear solves); None: on a GPU where the model allows it, as for one robot (`rollout.resolved`
     decides None for a whole program). `sums`: MJX-JAX's sums up the body tree as additions
-    (`static_sums`); None: on a GPU."""
+    (`static_sums`); None: on a GPU. `lanes_on`: where the solver is not fused, its solves and
+    matrix-vector products as elementwise code (`lanes`; MJX-JAX, Newton, pyramidal cones); None:
+    as for one robot, off (`rollout.resolved` decides None for a whole program)."""
     if line_search is not None and line_search not in LINE_SEARCHES:
         raise ValueError(f"line_search must be one of {LINE_SEARCHES} or None, got {line_search!r}")
     if straight is None:
@@ -298,12 +324,17 @@ def step(m, d, straight: bool | None = False, line_search: str | None = "zoom",
     if why:
         raise ValueError(f"fused_newton={fused!r} cannot be used here: {why}")
     sums = static_sums_for(m, sums)
+    lanes_on = lanes_for(m, lanes_on, fused) if m.impl == mjx.Impl.JAX else False
+    why = _why_not_lanes(m) if lanes_on else None
+    if why:
+        raise ValueError(f"lanes=True cannot be used here: {why}")
     if not (INSTALLED and m.impl == mjx.Impl.JAX):
         with static_sums.static_sums(sums):   # MJX-Warp (never on), or an unpatched solver
             return mjx.step(m, d)
     iterations = m.opt.iterations
     mode = None if not fused else "solver" if exact and fused is True else "gradient"
-    with exact_line_search(exact), fused_newton(mode), static_sums.static_sums(sums):
+    with (exact_line_search(exact), fused_newton(mode), static_sums.static_sums(sums),
+          _state.set(lanes=lanes_on)):
         if isinstance(iterations, int) and iterations >= 2:
             with fixed_trips(iterations, straight):
                 return mjx.step(m, d)

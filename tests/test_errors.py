@@ -133,6 +133,7 @@ INVALID = {
     "line_search": _text_not_in(("zoom", "exact")),
     "unroll_solver": st.one_of(st.integers(0, 1), st.text(max_size=3), st.floats(0, 1)),
     "static_sums": st.one_of(st.integers(0, 1), st.text(max_size=3), st.floats(0, 1)),
+    "lanes": st.one_of(st.integers(0, 1), st.text(max_size=3), st.floats(0, 1)),
     "fused_newton": st.one_of(st.integers(0, 1), _text_not_in(("gradient",)), st.floats(0, 1)),
     "hidden": st.one_of(st.integers(-100, 0), st.floats(1.5, 4.5), st.just("4")),
     "inputs": st.one_of(_text_not_in(tuple(INPUT_PRESETS)), st.just(()),

@@ -1,11 +1,14 @@
-"""The Newton solver's small dense algebra as straight elementwise code (`mjx_quad.lanes`):
-each part against MJX's own step and against float64 solves."""
+"""The Newton solver's small dense solves as straight elementwise code (`Config.lanes`,
+`mjx_quad.lanes`): against float64 solves, against MJX's own step, and the setting's checks."""
+
+import dataclasses
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from mjx_quad import lanes, rollout, solver_loop
+from mjx_quad import Config, ConfigError, lanes, rollout, solver_loop
 
 from conftest import TINY, crashing_states
 
@@ -16,15 +19,15 @@ def _spd(seed, b=6, nv=14):
 
 
 def test_solves_match_float64():
-    """The Hessian's solve and the mass matrix's factor-then-solve (a vector and columns)."""
+    """The Hessian's solve, the mass matrix's factor (MJX's upper qLD) then solve (a vector
+    and columns), and the two products."""
     rng = np.random.default_rng(0)
     mass = _spd(1)
     jac = rng.normal(size=(6, 76, 14)).astype(np.float32)
     weight = (rng.uniform(0, 10, (6, 76)) * (rng.random((6, 76)) > 0.5)).astype(np.float32)
     grad = rng.normal(size=(6, 14)).astype(np.float32)
-    got = np.asarray(jax.jit(jax.vmap(
-        lambda m, j, w, g: lanes.cho_solve(lanes.hessian(m, j, w), g)))(mass, jac, weight, grad))
     h = mass.astype(np.float64) + np.einsum("bri,br,brj->bij", jac, weight, jac)
+    got = np.asarray(jax.jit(jax.vmap(lanes.cho_solve))(h.astype(np.float32), grad))
     want = np.linalg.solve(h, grad.astype(np.float64)[..., None])[..., 0]
     np.testing.assert_allclose(got, want, rtol=1e-3, atol=1e-4 * np.abs(want).max())
     x = rng.normal(size=(6, 14, 3)).astype(np.float32)
@@ -37,30 +40,64 @@ def test_solves_match_float64():
     want = np.linalg.solve(mass.astype(np.float64), x.astype(np.float64))
     np.testing.assert_allclose(cols, want, rtol=2e-3, atol=2e-3 * np.abs(want).max())
     np.testing.assert_allclose(vec, cols[..., 0], rtol=1e-6, atol=1e-6 * np.abs(want).max())
+    v, f = grad[0], weight[0]
+    np.testing.assert_allclose(np.asarray(lanes.mul_j(jac[0], v)), jac[0] @ v, rtol=1e-5, atol=1e-5)
+    np.testing.assert_allclose(np.asarray(lanes.mul_jt(jac[0], f)), jac[0].T @ f, rtol=1e-5,
+                               atol=1e-4)
 
 
 @pytest.fixture(scope="module")
 def crashing():
     mx = rollout.make_mjx_model(TINY)
-    states = crashing_states(mx, 8, seed=1, warmstart=True)
-    return mx, states
+    return mx, crashing_states(mx, 8, seed=1, warmstart=True)
 
 
-def _step(mx, states, monkeypatch, parts):
-    monkeypatch.setenv(lanes.ENV, parts)
+def _step(mx, states, on, fused=False):
     return np.asarray(jax.jit(jax.vmap(
-        lambda s: solver_loop.step(mx, s, False, "exact", False).qacc))(states))
+        lambda s: solver_loop.step(mx, s, False, "exact", fused, lanes_on=on).qacc))(states))
 
 
-def test_each_part_is_mjx_step(crashing, monkeypatch):
-    """One step from contact-rich states with each part, all of them, and none (MJX's own)."""
+def test_step_is_mjx_step(crashing):
+    """One step from contact-rich states: MJX's own to rounding (not to the bit: it is other
+    code), and a repeat that is exact; off where the solver is fused."""
     mx, states = crashing
-    plain = _step(mx, states, monkeypatch, "")
+    plain = _step(mx, states, False)
+    got = _step(mx, states, True)
     assert np.abs(plain).max() > 1.0
-    for parts in ("cholesky", "hessian", "mass", "matvec", "cholesky,hessian,mass,matvec"):
-        got = _step(mx, states, monkeypatch, parts)
-        err = (np.abs(got - plain).max(-1) / np.abs(plain).max(-1)).max()
-        assert err < 1e-4, (parts, err)
-    monkeypatch.setenv(lanes.ENV, "cholesky,bracket")
-    with pytest.raises(ValueError, match="bracket"):
-        lanes.parts()
+    err = (np.abs(got - plain).max(-1) / np.abs(plain).max(-1)).max()
+    assert 0 < err < 1e-4, err
+    np.testing.assert_array_equal(_step(mx, states, True), got)
+    assert not solver_loop.lanes_for(mx, True, "gradient")
+    assert not solver_loop.lanes_for(mx, None, True, 10**6)
+
+
+def test_setting_is_checked_and_defaults_on_a_gpu(monkeypatch):
+    from mujoco import mjx
+    with pytest.raises(ConfigError, match="lanes"):
+        Config(lanes="yes")
+    with pytest.raises(ConfigError, match="lanes"):
+        Config(lanes=True, impl="warp")
+    mx = rollout.make_mjx_model(TINY)
+    elliptic = mx.replace(opt=mx.opt.replace(cone=mjx.ConeType.ELLIPTIC))
+    with pytest.raises(ValueError, match="pyramidal"):
+        solver_loop.step(elliptic, mjx.make_data(mx), False, "zoom", False, lanes_on=True)
+    assert Config().lanes is None
+    cfg = dataclasses.replace(TINY, fused_newton=None, lanes=None)
+    wide = solver_loop.LANES_MIN_ROBOTS
+    assert rollout.resolved(cfg, mx, wide).lanes is False               # this CPU
+    monkeypatch.setattr(jax, "default_backend", lambda: "gpu")
+    assert not solver_loop.lanes_for(mx, None, False)                  # one robot
+    assert solver_loop.lanes_for(mx, None, False, wide)
+    assert not solver_loop.lanes_for(elliptic, None, False, wide)
+    # a wide program gets it; a small one is fused instead; one between gets neither
+    big = rollout.resolved(cfg, mx, wide)
+    assert big.lanes is True and big.fused_newton is False
+    small = rollout.resolved(cfg, mx, 30)
+    assert small.lanes is False and small.fused_newton is True
+    between = rollout.resolved(cfg, mx, solver_loop.FUSED_MAX_ROBOTS + 1)
+    assert between.lanes is False and between.fused_newton is False
+    assert rollout.resolved(dataclasses.replace(cfg, lanes=True), mx, 30).lanes is True
+    # inside a sweep's vmap over runs, every run's robots count
+    runs = jax.vmap(lambda x: jnp.float32(rollout.resolved(cfg, mx, wide // 2).lanes) + x,
+                    axis_name=rollout.RUNS_AXIS)
+    assert runs(jnp.zeros(2)).tolist() == [1.0, 1.0]
