@@ -39,15 +39,21 @@ def supports(m) -> str | None:
     return None
 
 
-def minimise(jaref, jv, efc_d, always, gauss_lin, gauss_quad, block: int | None = None):
+def minimise(jaref, jv, efc_d, always, gauss_lin, gauss_quad, block: int | None = None,
+             materialise: bool = False):
     """The step alpha that minimises gauss_lin alpha + gauss_quad alpha^2 + sum over active rows
     of 0.5 efc_d (jaref + alpha jv)^2, a row active where jaref + alpha jv < 0 or `always`.
     `block`: bracket the minimum `block` kinks at a time (a loop over blocks of the rows x rows
-    reduction: less to hold at once, for a GPU kernel's registers); the same kinks and slopes."""
+    reduction: less to hold at once, for a GPU kernel's registers); the same kinks and slopes.
+    `materialise`: each row's kink and slope terms computed into arrays before the rows x kinks
+    sum, which XLA would otherwise fuse into it and recompute, a division, once a pair (the same
+    numbers to the bit; on a CPU 1.31x the search at 4,096 robots). Not inside a Pallas kernel."""
     lin = efc_d * jv * jaref               # each row's derivative: lin + 2 alpha quad
     quad = 0.5 * efc_d * jv * jv
     kinked = (jv != 0) & ~always
     kink = jnp.where(kinked, -jaref / jnp.where(kinked, jv, 1.0), 0.0)
+    if materialise:   # computed once a row, not once a (row, kink) pair inside the fused sum
+        lin, quad, kink = jax.lax.optimization_barrier((lin, quad, kink))
 
     def bracket(kink_b, kinked_b):
         # The derivative at each kink k of the block (rows i on the last axis); a row's own kink
@@ -100,6 +106,6 @@ def linesearch(m, d, ctx, mul_j=None):
     always = jnp.arange(jv.shape[0]) < impl.ne + impl.nf
     gauss_lin = jnp.dot(ctx.search, ctx.Ma) - jnp.dot(ctx.search, d.qfrc_smooth)
     gauss_quad = 0.5 * jnp.dot(ctx.search, mv)
-    alpha = minimise(ctx.Jaref, jv, impl.efc_D, always, gauss_lin, gauss_quad)
+    alpha = minimise(ctx.Jaref, jv, impl.efc_D, always, gauss_lin, gauss_quad, materialise=True)
     return ctx.replace(qacc=ctx.qacc + alpha * ctx.search, Ma=ctx.Ma + alpha * mv,
                        Jaref=ctx.Jaref + alpha * jv)

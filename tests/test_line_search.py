@@ -48,6 +48,9 @@ def test_minimise_finds_the_minimum_of_a_piecewise_quadratic():
     for block in (8, 16):
         blocked = jax.jit(jax.vmap(lambda *a: line_search.minimise(*a, block=block)))(*args)
         np.testing.assert_allclose(np.asarray(blocked, np.float64), alpha, rtol=1e-5, atol=1e-6)
+    # each row's terms materialised before the pairs' sum (the XLA path's default): to the bit
+    kept = jax.jit(jax.vmap(lambda *a: line_search.minimise(*a, materialise=True)))(*args)
+    np.testing.assert_array_equal(np.asarray(kept, np.float64), alpha)
 
 
 @pytest.fixture(scope="module")
