@@ -230,10 +230,9 @@ def resolved(cfg, mx, batch: int):
     """`cfg` with `fused_newton=None` and `lanes=None` decided for a program stepping `batch`
     robots (and its sweep's runs): see `solver_loop.fused_newton_for` and `lanes_for`."""
     fused = solver_loop.fused_newton_for(mx, cfg.fused_newton, robots(batch))
-    lanes = cfg.lanes
-    if lanes is None:
-        lanes = solver_loop.lanes_for(mx, None, fused, robots(batch)) if mx.impl == mjx.Impl.JAX \
-            else False
+    # as `step` will run it: never beside the fused solver, which holds these solves itself
+    lanes = (solver_loop.lanes_for(mx, cfg.lanes, fused, robots(batch))
+             if mx.impl == mjx.Impl.JAX else False)
     return dataclasses.replace(cfg, fused_newton=fused, lanes=lanes)
 
 

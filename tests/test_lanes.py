@@ -71,6 +71,58 @@ def test_step_is_mjx_step(crashing):
     assert not solver_loop.lanes_for(mx, None, True, 10**6)
 
 
+_LINKED = """
+<mujoco>
+  <option cone="pyramidal" solver="Newton"/>
+  <worldbody>
+    <geom type="plane" size="2 2 0.1"/>
+    <body name="a" pos="0 0 0.09"><freejoint/><geom type="box" size="0.1 0.05 0.1"/></body>
+    <body name="b" pos="0.25 0 0.12"><freejoint/><geom type="sphere" size="0.08"/></body>
+  </worldbody>
+  <equality><connect body1="a" body2="b" anchor="0.12 0 0"/></equality>
+</mujoco>"""
+
+
+def test_updates_are_mjx_updates_field_by_field():
+    """`update_constraint` and `update_gradient` against MJX's own on a model with an equality
+    constraint (rows always active, which the robot lacks) and floor contacts: every Context
+    field, its dtype and shape (a loop carry's), to rounding."""
+    import mujoco
+    from mujoco import mjx
+    from mujoco.mjx._src import solver
+    mx = mjx.put_model(mujoco.MjModel.from_xml_string(_LINKED))
+    d = jax.jit(mjx.forward)(mx, mjx.make_data(mx))
+    ctx = solver.Context.create(mx, d)
+    assert int(d._impl.ne) == 3 and bool((ctx.Jaref[3:] < 0).any())
+    for ours, theirs in ((lanes.update_constraint, solver_loop._CONSTRAINT),
+                         (lanes.update_gradient, solver_loop._GRADIENT)):
+        ctx = solver_loop._CONSTRAINT(mx, d, ctx)   # the gradient update reads ctx.active
+        got, want = ours(mx, d, ctx), theirs(mx, d, ctx)
+        for name in want.__dataclass_fields__:
+            a, b = np.asarray(getattr(got, name)), np.asarray(getattr(want, name))
+            assert a.dtype == b.dtype and a.shape == b.shape, name
+            np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-5 * (1 + np.abs(b).max()),
+                                       err_msg=name)
+
+
+def test_step_has_no_library_cholesky_and_search_terms_are_materialised(crashing):
+    """With lanes, no Cholesky primitive is left in a step (the gradient's and the mass
+    matrix's are unrolled); the exact search's barrier comes after its kinks' division."""
+    mx, states = crashing
+    text = lambda on: str(jax.make_jaxpr(
+        lambda s: solver_loop.step(mx, s, False, "exact", False, lanes_on=on))(states[0]))
+    assert "cholesky" in text(False) and "cholesky" not in text(True)
+    from mjx_quad import line_search
+    n = 8
+    closed = jax.make_jaxpr(lambda *a: line_search.minimise(*a, materialise=True))(
+        *[np.ones(n, np.float32)] * 3, np.zeros(n, bool), np.float32(0), np.float32(1))
+    prims = [e.primitive.name for e in closed.jaxpr.eqns]
+    barrier = closed.jaxpr.eqns[prims.index("optimization_barrier")]
+    assert prims.index("div") < prims.index("optimization_barrier")
+    assert len(barrier.invars) == 3    # the kinks and the slope's two terms, not the inputs
+    assert not set(map(str, barrier.invars)) & set(map(str, closed.jaxpr.invars))
+
+
 def test_setting_is_checked_and_defaults_on_a_gpu(monkeypatch):
     from mujoco import mjx
     with pytest.raises(ConfigError, match="lanes"):
@@ -96,7 +148,10 @@ def test_setting_is_checked_and_defaults_on_a_gpu(monkeypatch):
     assert small.lanes is False and small.fused_newton is True
     between = rollout.resolved(cfg, mx, solver_loop.FUSED_MAX_ROBOTS + 1)
     assert between.lanes is False and between.fused_newton is False
-    assert rollout.resolved(dataclasses.replace(cfg, lanes=True), mx, 30).lanes is True
+    # asked for, it runs where the solver is not fused, and the resolved config says so
+    assert rollout.resolved(dataclasses.replace(cfg, lanes=True), mx, 30).lanes is False
+    unfused = dataclasses.replace(cfg, lanes=True, fused_newton=False)
+    assert rollout.resolved(unfused, mx, 30).lanes is True
     # inside a sweep's vmap over runs, every run's robots count
     runs = jax.vmap(lambda x: jnp.float32(rollout.resolved(cfg, mx, wide // 2).lanes) + x,
                     axis_name=rollout.RUNS_AXIS)
