@@ -19,18 +19,19 @@ from __future__ import annotations
 
 import jax.numpy as jnp
 
+from mjx_quad import line_search
 from mjx_quad.mjx_import import mjx
 
 
 def supports(m) -> str | None:
-    """None if the lanes solves apply to the MJX-JAX model `m`, else why not."""
+    """None if the lanes solves apply to the MJX-JAX model `m`, else why not: the Newton solver,
+    and `update_constraint`'s model, the exact line search's (pyramidal cones, no friction
+    loss)."""
     if m.opt.solver != mjx.SolverType.NEWTON:
         return "it needs the Newton solver"
-    if m.opt.cone != mjx.ConeType.PYRAMIDAL:
-        return "it needs pyramidal friction cones (the model has elliptic ones)"
-    impl = m._impl
-    if bool(impl.dof_hasfrictionloss.any()) or bool(impl.tendon_hasfrictionloss.any()):
-        return "it does not handle friction loss (the model has some)"
+    why = line_search.supports(m)
+    if why:
+        return why
     if m.nv > 64:
         return f"it unrolls the dofs' algebra, at most 64 (the model has {m.nv})"
     return None

@@ -231,8 +231,7 @@ def resolved(cfg, mx, batch: int):
     robots (and its sweep's runs): see `solver_loop.fused_newton_for` and `lanes_for`."""
     fused = solver_loop.fused_newton_for(mx, cfg.fused_newton, robots(batch))
     # as `step` will run it: never beside the fused solver, which holds these solves itself
-    lanes = (solver_loop.lanes_for(mx, cfg.lanes, fused, robots(batch))
-             if mx.impl == mjx.Impl.JAX else False)
+    lanes = solver_loop.lanes_for(mx, cfg.lanes, fused, robots(batch))
     return dataclasses.replace(cfg, fused_newton=fused, lanes=lanes)
 
 

@@ -325,7 +325,7 @@ def step(m, d, straight: bool | None = False, line_search: str | None = "zoom",
     if why:
         raise ValueError(f"fused_newton={fused!r} cannot be used here: {why}")
     sums = static_sums_for(m, sums)
-    lanes_on = lanes_for(m, lanes_on, fused) if m.impl == mjx.Impl.JAX else False
+    lanes_on = lanes_for(m, lanes_on, fused)
     why = _why_not_lanes(m) if lanes_on else None
     if why:
         raise ValueError(f"lanes=True cannot be used here: {why}")
