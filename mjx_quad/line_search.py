@@ -20,6 +20,8 @@ refused by `supports`.
 
 from __future__ import annotations
 
+import os
+
 import jax
 import jax.numpy as jnp
 import mujoco
@@ -27,6 +29,7 @@ import mujoco
 from mjx_quad.mjx_import import mjx
 
 _MINVAL = mujoco.mjMINVAL
+SEARCH_ENV = "MJX_QUAD_EXACT_SEARCH"   # a benchmark knob (read at trace time): pairs, sorted, argsort
 
 
 def supports(m) -> str | None:
@@ -84,6 +87,46 @@ def minimise(jaref, jv, efc_d, always, gauss_lin, gauss_quad, block: int | None 
 
         lo, hi = jax.lax.fori_loop(0, -(-rows // block), one,
                                    (jnp.float32(-jnp.inf), jnp.float32(jnp.inf)))
+    return _between(lo, hi, jaref, jv, always, lin, quad, gauss_lin, gauss_quad)
+
+
+def minimise_sorted(jaref, jv, efc_d, always, gauss_lin, gauss_quad, argsort: bool = False):
+    """`minimise` by sorting the kinks instead of summing over every (row, kink) pair.
+
+    A row with Jv > 0 is active below its kink, one with Jv < 0 above it; so with the kinks in
+    order, the derivative at each is the always-active rows' terms plus a suffix sum over the
+    first kind and a prefix sum over the second: a sort and four prefix sums a robot, O(n log n)
+    work instead of the pairs' O(n^2) (76 rows: 5,776 pairs). The same bracket and minimum up to
+    the sums' rounding (a row at its own kink adds ~0 either way), so not to the bit.
+    `argsort`: sort the kinks' order alone and gather the terms (one key and an index to sort,
+    not five arrays)."""
+    lin = efc_d * jv * jaref
+    quad = 0.5 * efc_d * jv * jv
+    kinked = (jv != 0) & ~always
+    kink = jnp.where(kinked, -jaref / jnp.where(kinked, jv, 1.0), jnp.inf)
+    up, down = kinked & (jv > 0), kinked & (jv < 0)
+    zero = jnp.zeros_like(lin)
+    terms = (jnp.where(up, lin, zero), jnp.where(up, quad, zero),
+             jnp.where(down, lin, zero), jnp.where(down, quad, zero))
+    if argsort:
+        k, order = jax.lax.sort((kink, jax.lax.broadcasted_iota(jnp.int32, kink.shape, kink.ndim - 1)),
+                                dimension=-1, num_keys=1)
+        ul, uq, dl, dq = (jnp.take_along_axis(v, order, -1) for v in terms)
+    else:
+        k, ul, uq, dl, dq = jax.lax.sort((kink, *terms), dimension=-1, num_keys=1)
+    cl, cq, ce, cf = (jnp.cumsum(v, -1) for v in (ul, uq, dl, dq))
+    c_lin = gauss_lin + jnp.sum(jnp.where(always, lin, 0.0))
+    c_quad = gauss_quad + jnp.sum(jnp.where(always, quad, 0.0))
+    slope = (c_lin + (cl[-1] - cl) + (ce - dl)
+             + 2 * k * (c_quad + (cq[-1] - cq) + (cf - dq)))
+    finite = jnp.isfinite(k)
+    lo = jnp.max(jnp.where(finite & (slope <= 0), k, -jnp.inf))
+    hi = jnp.min(jnp.where(finite & (slope > 0), k, jnp.inf))
+    return _between(lo, hi, jaref, jv, always, lin, quad, gauss_lin, gauss_quad)
+
+
+def _between(lo, hi, jaref, jv, always, lin, quad, gauss_lin, gauss_quad):
+    """The minimum between the bracketing kinks lo < hi (either may be infinite)."""
     # A point strictly between the two kinks, where the active set is the minimum's.
     lo_f, hi_f = jnp.isfinite(lo), jnp.isfinite(hi)
     inner = jnp.where(lo_f & hi_f, 0.5 * (lo + hi),
@@ -106,6 +149,11 @@ def linesearch(m, d, ctx, mul_j=None):
     always = jnp.arange(jv.shape[0]) < impl.ne + impl.nf
     gauss_lin = jnp.dot(ctx.search, ctx.Ma) - jnp.dot(ctx.search, d.qfrc_smooth)
     gauss_quad = 0.5 * jnp.dot(ctx.search, mv)
-    alpha = minimise(ctx.Jaref, jv, impl.efc_D, always, gauss_lin, gauss_quad, materialise=True)
+    how = os.environ.get(SEARCH_ENV, "").strip() or "pairs"
+    if how not in ("pairs", "sorted", "argsort"):
+        raise ValueError(f"{SEARCH_ENV}={how!r}: use pairs, sorted or argsort")
+    args = (ctx.Jaref, jv, impl.efc_D, always, gauss_lin, gauss_quad)
+    alpha = (minimise(*args, materialise=True) if how == "pairs"
+             else minimise_sorted(*args, argsort=how == "argsort"))
     return ctx.replace(qacc=ctx.qacc + alpha * ctx.search, Ma=ctx.Ma + alpha * mv,
                        Jaref=ctx.Jaref + alpha * jv)

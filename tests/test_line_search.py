@@ -51,6 +51,15 @@ def test_minimise_finds_the_minimum_of_a_piecewise_quadratic():
     # each row's terms materialised before the pairs' sum (the XLA path's default): to the bit
     kept = jax.jit(jax.vmap(lambda *a: line_search.minimise(*a, materialise=True)))(*args)
     np.testing.assert_array_equal(np.asarray(kept, np.float64), alpha)
+    # by sorting the kinks (O(n log n), not every pair): the same bracket, so the same minimum,
+    # also where rows share a kink (the second half repeats the first half's rows)
+    tied = [np.concatenate([a, a[:, : rows // 2]], 1) if a.ndim == 2 else a for a in args]
+    for problem in (args, tied):
+        pairs = np.asarray(jax.jit(jax.vmap(line_search.minimise))(*problem), np.float64)
+        for gather in (False, True):
+            by_sort = jax.jit(jax.vmap(lambda *a: line_search.minimise_sorted(*a, argsort=gather)))
+            np.testing.assert_allclose(np.asarray(by_sort(*problem), np.float64), pairs,
+                                       rtol=1e-6, atol=1e-7)
 
 
 @pytest.fixture(scope="module")
@@ -78,6 +87,11 @@ def test_exact_line_search_is_mjx_line_search_converged(vigorous):
     rel = lambda a, b: (np.abs(a - b).max(-1) / np.abs(b).max(-1)).max()
     ref = solve(conv, "zoom")
     assert np.abs(ref).max() > 1.0 and rel(solve(conv, "exact"), ref) < 1e-4
+    # the sorted kinks' search (a benchmark knob, read at trace time) in a whole step
+    for how in ("sorted", "argsort"):
+        with pytest.MonkeyPatch.context() as mp:
+            mp.setenv(line_search.SEARCH_ENV, how)
+            assert rel(solve(conv, "exact"), ref) < 1e-4
     # At the default 4 iterations neither has converged (up to 1.7x off in session 8), and still
     # the two agree: the 6 zoom trips had already found the line's minimum. The whole trials
     # above check that at the default iterations.
