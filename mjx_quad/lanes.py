@@ -17,7 +17,11 @@ rollout at 16,384 robots, 1.10x at 4,096 (H100); the unrolled code compiles abou
 
 from __future__ import annotations
 
+import os
+
 import jax.numpy as jnp
+import mujoco
+import numpy as np
 
 from mjx_quad import line_search
 from mjx_quad.mjx_import import mjx
@@ -38,20 +42,20 @@ def supports(m) -> str | None:
 
 
 def cholesky(a):
-    """The lower Cholesky factor of the SPD matrix `a` (its lower triangle read, MJX's
-    `cho_factor` reads the upper: the same for the symmetric matrices given here), as a list of
-    rows of scalars, unrolled."""
-    n = a.shape[0]
+    """The lower Cholesky factor of the SPD matrix `a` (an array or rows of scalars; its lower
+    triangle read, MJX's `cho_factor` reads the upper: the same for the symmetric matrices given
+    here), as a list of rows of scalars, unrolled."""
+    n = len(a)
     low = [[None] * n for _ in range(n)]
     for j in range(n):
-        s = a[j, j]
+        s = a[j][j]
         for k in range(j):
             s = s - low[j][k] * low[j][k]
         d = jnp.sqrt(s)
         low[j][j] = d
         inv = 1.0 / d
         for i in range(j + 1, n):
-            s = a[i, j]
+            s = a[i][j]
             for k in range(j):
                 s = s - low[i][k] * low[j][k]
             low[i][j] = s * inv
@@ -99,12 +103,91 @@ def solve_factored(upper, x):
     return substitute(low, x)
 
 
+HESSIAN_ENV = "MJX_QUAD_LANES_HESSIAN"   # a benchmark knob (read at trace time): mjx or rows
+
+
+def row_dofs(m):
+    """Each constraint row's dofs, in MJX-JAX's row order: the only columns of the row's J that
+    MJX can make nonzero (a limit row its joint's dof; a contact row the dofs of the chains from
+    its two bodies to the world, which `support.jac` masks). None where the model has rows this
+    does not map (equality, tendon or ball-joint limits, elliptic cones, culled contacts). The
+    contacts come from MJX's own grouping, each pair repeated by its collision function's contact
+    count, so `rough_contact`'s functions, while installed, are counted as they run."""
+    from mujoco.mjx._src import collision_driver as cd
+    jt, limited = np.asarray(m.jnt_type), np.asarray(m.jnt_limited).astype(bool)
+    if (m.neq or m.ntendon or m.opt.cone != mjx.ConeType.PYRAMIDAL
+            or np.any(limited & (jt == int(mujoco.mjtJoint.mjJNT_BALL)))):
+        return None
+    try:
+        if cd._numeric(m, "max_geom_pairs") > -1 or cd._numeric(m, "max_contact_points") > -1:
+            return None
+        groups = cd._geom_groups(m)
+        counts = {key: int(cd._COLLISION_FUNC[key.types].ncon) for key in groups}
+    except (AttributeError, KeyError, TypeError):   # another MJX's internals
+        return None
+    parent, dof_body, geom_body = (np.asarray(a) for a in (m.body_parentid, m.dof_bodyid,
+                                                           m.geom_bodyid))
+
+    def chain(b):
+        out = set()
+        while b > 0:
+            out.add(int(b))
+            b = parent[b]
+        return out
+
+    slide_hinge = np.isin(jt, (int(mujoco.mjtJoint.mjJNT_SLIDE), int(mujoco.mjtJoint.mjJNT_HINGE)))
+    rows = [(int(m.jnt_dofadr[j]),) for j in np.nonzero(limited & slide_hinge)[0]]
+    contacts = []
+    for key, pairs in groups.items():
+        for g1, g2, _ in pairs:
+            bodies = sorted(chain(geom_body[g1]) | chain(geom_body[g2]))
+            dofs = tuple(int(i) for i in np.nonzero(np.isin(dof_body, bodies))[0])
+            contacts += [(int(key.condim), dofs)] * counts[key]
+    if any(dim not in (1, 3, 4, 6) for dim, _ in contacts):
+        return None
+    for dim in (1, 3, 4, 6):   # make_constraint's order: frictionless, then pyramids by condim
+        rows += [dofs for c, dofs in contacts if c == dim for _ in range(max(1, 2 * (dim - 1)))]
+    return rows
+
+
+def hessian(mass, jac, weight, rows):
+    """mass + jac' diag(weight) jac as rows of scalars, each entry summed over only the
+    constraint rows that touch both its dofs (`rows`, from `row_dofs`): on this body 2,156
+    products a robot instead of the dense product's 14,896."""
+    n = mass.shape[0]
+    h = [[mass[a, c] for c in range(n)] for a in range(n)]
+    for r, dofs in enumerate(rows):
+        wj = {a: weight[r] * jac[r, a] for a in dofs}
+        for i, a in enumerate(dofs):
+            for c in dofs[i:]:
+                h[a][c] = h[a][c] + wj[a] * jac[r, c]
+    for a in range(n):
+        for c in range(a):
+            h[a][c] = h[c][a]
+    return h
+
+
+def _hessian_rows(m, d):
+    """`row_dofs` where `HESSIAN_ENV` asks for it and it maps `d`'s rows, else None."""
+    how = os.environ.get(HESSIAN_ENV, "").strip() or "mjx"
+    if how not in ("mjx", "rows"):
+        raise ValueError(f"{HESSIAN_ENV}={how!r}: use mjx or rows")
+    if how == "mjx":
+        return None
+    rows = row_dofs(m)
+    return rows if rows is not None and len(rows) == d._impl.efc_J.shape[0] else None
+
+
 def update_gradient(m, d, ctx):
-    """Drop-in for `mujoco.mjx._src.solver._update_gradient` (`supports`): MJX's Hessian, its
-    solve unrolled."""
+    """Drop-in for `mujoco.mjx._src.solver._update_gradient` (`supports`): MJX's Hessian (or,
+    with `HESSIAN_ENV=rows`, `hessian`), its solve unrolled."""
     from mujoco.mjx._src import support
     impl = d._impl
     grad = ctx.Ma - d.qfrc_smooth - ctx.qfrc_constraint
+    rows = _hessian_rows(m, d)
+    if rows is not None:
+        h = hessian(support.full_m(m, d), impl.efc_J, impl.efc_D * ctx.active, rows)
+        return ctx.replace(grad=grad, Mgrad=substitute(cholesky(h), grad))
     h = support.full_m(m, d) + (impl.efc_J.T * (impl.efc_D * ctx.active)) @ impl.efc_J
     return ctx.replace(grad=grad, Mgrad=cho_solve(0.5 * (h + h.T), grad))
 

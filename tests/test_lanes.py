@@ -5,6 +5,7 @@ import dataclasses
 
 import jax
 import jax.numpy as jnp
+import mujoco
 import numpy as np
 import pytest
 
@@ -69,6 +70,50 @@ def test_step_is_mjx_step(crashing):
     np.testing.assert_array_equal(_step(mx, states, True), got)
     assert not solver_loop.lanes_for(mx, True, "gradient")
     assert not solver_loop.lanes_for(mx, None, True, 10**6)
+
+
+def test_hessian_by_rows_is_mjx_hessian(crashing, monkeypatch):
+    """`row_dofs` maps every row MJX makes, on flat and on rough ground with `rough_contact`'s
+    collisions (no nonzero of J outside it; MJX's own on rough ground were checked too, slow);
+    `hessian` over it is MJX's dense product to rounding, and a step with it
+    (`HESSIAN_ENV=rows`) is MJX's step to rounding; a model with an equality constraint has no
+    map (its rows are not mapped: the dense product stays)."""
+    from mujoco import mjx
+    from mujoco.mjx._src import support
+    from mjx_quad import rough_contact
+    for cfg in (TINY, dataclasses.replace(TINY, terrain="rough", box_contact="points",
+                                          limb_contact="points")):
+        mx = rollout.make_mjx_model(cfg)
+        flat = cfg.terrain == "flat"
+        with rough_contact.colliding_as(cfg):
+            rows = lanes.row_dofs(mx)
+            states = crashing_states(mx, 6, seed=1)
+
+            def both(s):
+                d = mjx.forward(mx, s)
+                jac, mass = d._impl.efc_J, support.full_m(mx, d)
+                if not flat:                       # the map alone (a second compile is slow)
+                    return jac, mass, mass
+                w = d._impl.efc_D * (jnp.arange(jac.shape[0]) % 3 > 0)
+                return jac, mass + (jac.T * w) @ jac, jnp.stack(
+                    [jnp.stack(r) for r in lanes.hessian(mass, jac, w, rows)])
+
+            jac, dense, by_rows = (np.asarray(a) for a in jax.jit(jax.vmap(both))(states))
+        assert len(rows) == jac.shape[1]
+        mask = np.zeros(jac.shape[1:], bool)
+        for r, dofs in enumerate(rows):
+            mask[r, list(dofs)] = True
+        assert (jac != 0).sum() > 20 * jac.shape[0] and not np.any(jac[:, ~mask])
+        assert mask.sum() < 0.7 * mask.size        # the map leaves columns out
+        err = np.abs(by_rows - dense).max((1, 2)) / np.abs(dense).max((1, 2))
+        assert err.max() < 1e-6, (cfg.terrain, err.max())
+    mx, states = crashing
+    plain = _step(mx, states, False)
+    monkeypatch.setenv(lanes.HESSIAN_ENV, "rows")
+    got = _step(mx, states, True)
+    err = (np.abs(got - plain).max(-1) / np.abs(plain).max(-1)).max()
+    assert 0 < err < 1e-4, err
+    assert lanes.row_dofs(mjx.put_model(mujoco.MjModel.from_xml_string(_LINKED))) is None
 
 
 _LINKED = """
