@@ -72,6 +72,21 @@ def test_step_is_mjx_step(crashing):
     assert not solver_loop.lanes_for(mx, None, True, 10**6)
 
 
+def _tumbled_states(mx, n, seed):
+    """`n` states that light most constraint rows: the torso at 0-0.15 m, tilted at random, the
+    joints at -3..3 rad (past their limits), N(0, 3) velocities."""
+    from mujoco import mjx
+    rng = np.random.default_rng(seed)
+    d = mjx.make_data(mx)
+    q = np.tile(np.asarray(d.qpos), (n, 1))
+    quat = rng.normal(size=(n, 4)) + [3, 0, 0, 0]
+    q[:, 2], q[:, 3:7] = rng.uniform(0, 0.15, n), quat / np.linalg.norm(quat, axis=1)[:, None]
+    q[:, 7:] = rng.uniform(-3, 3, (n, mx.nq - 7))
+    v = rng.normal(0, 3, (n, mx.nv))
+    return jax.vmap(lambda a, b: d.replace(qpos=a, qvel=b))(jnp.asarray(q, jnp.float32),
+                                                        jnp.asarray(v, jnp.float32))
+
+
 def test_hessian_by_rows_is_mjx_hessian(crashing, monkeypatch):
     """`row_dofs` maps every row MJX makes, on flat and on rough ground with `rough_contact`'s
     collisions (no nonzero of J outside it; MJX's own on rough ground were checked too, slow);
@@ -87,7 +102,7 @@ def test_hessian_by_rows_is_mjx_hessian(crashing, monkeypatch):
         flat = cfg.terrain == "flat"
         with rough_contact.colliding_as(cfg):
             rows = lanes.row_dofs(mx)
-            states = crashing_states(mx, 6, seed=1)
+            states = _tumbled_states(mx, 64, seed=1)
 
             def both(s):
                 d = mjx.forward(mx, s)
@@ -103,7 +118,9 @@ def test_hessian_by_rows_is_mjx_hessian(crashing, monkeypatch):
         mask = np.zeros(jac.shape[1:], bool)
         for r, dofs in enumerate(rows):
             mask[r, list(dofs)] = True
-        assert (jac != 0).sum() > 20 * jac.shape[0] and not np.any(jac[:, ~mask])
+        live = (jac != 0).any((0, 2))                 # rows some state made nonzero
+        assert live.sum() >= 0.7 * live.size and not np.any(jac[:, ~mask]), live.sum()
+        assert live[:8].all()                          # the joint limits' rows among them
         assert mask.sum() < 0.7 * mask.size        # the map leaves columns out
         err = np.abs(by_rows - dense).max((1, 2)) / np.abs(dense).max((1, 2))
         assert err.max() < 1e-6, (cfg.terrain, err.max())
