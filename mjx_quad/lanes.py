@@ -103,7 +103,7 @@ def solve_factored(upper, x):
     return substitute(low, x)
 
 
-HESSIAN_ENV = "MJX_QUAD_LANES_HESSIAN"   # a benchmark knob (read at trace time): mjx or rows
+HESSIAN_ENV = "MJX_QUAD_LANES_HESSIAN"   # a benchmark knob (read at trace time): mjx, rows, groups
 
 
 def row_dofs(m):
@@ -150,43 +150,72 @@ def row_dofs(m):
     return rows
 
 
-def hessian(mass, jac, weight, rows):
+def hessian(mass, jac, weight, rows, grouped=False):
     """mass + jac' diag(weight) jac as rows of scalars, each entry summed over only the
     constraint rows that touch both its dofs (`rows`, from `row_dofs`): on this body 2,156
-    products a robot instead of the dense product's 14,896."""
+    products a robot instead of the dense product's 14,896. `grouped`: the rows that share their
+    dofs (a contact's pyramid, a pair's contacts: 13 groups of 76 rows here) as one small
+    multiply-and-sum each, then 173 scalar additions instead of 2,156 (a smaller program)."""
     n = mass.shape[0]
     h = [[mass[a, c] for c in range(n)] for a in range(n)]
+    groups = {}
     for r, dofs in enumerate(rows):
-        wj = {a: weight[r] * jac[r, a] for a in dofs}
-        for i, a in enumerate(dofs):
-            for c in dofs[i:]:
-                h[a][c] = h[a][c] + wj[a] * jac[r, c]
+        groups.setdefault(dofs, []).append(r)
+    for dofs, members in groups.items():
+        if grouped and len(members) > 1:
+            jg = _take(_take(jac, members, 0), dofs, 1)
+            block = jnp.sum((_take(weight, members, 0)[:, None] * jg)[:, :, None]
+                            * jg[:, None, :], axis=0)
+            for i, a in enumerate(dofs):
+                for j in range(i, len(dofs)):
+                    h[a][dofs[j]] = h[a][dofs[j]] + block[i, j]
+            continue
+        for r in members:
+            wj = {a: weight[r] * jac[r, a] for a in dofs}
+            for i, a in enumerate(dofs):
+                for c in dofs[i:]:
+                    h[a][c] = h[a][c] + wj[a] * jac[r, c]
     for a in range(n):
         for c in range(a):
             h[a][c] = h[c][a]
     return h
 
 
+def _take(x, index, axis):
+    """x at the static indices `index` along `axis`: a slice where they run in a row."""
+    index = list(index)
+    if index == list(range(index[0], index[0] + len(index))):
+        return jnp.moveaxis(jnp.moveaxis(x, axis, 0)[index[0]:index[0] + len(index)], 0, axis)
+    return jnp.take(x, np.asarray(index), axis=axis)
+
+
 def _hessian_rows(m, d):
     """`row_dofs` where `HESSIAN_ENV` asks for it and it maps `d`'s rows, else None."""
-    how = os.environ.get(HESSIAN_ENV, "").strip() or "mjx"
-    if how not in ("mjx", "rows"):
-        raise ValueError(f"{HESSIAN_ENV}={how!r}: use mjx or rows")
+    how = hessian_setting()
     if how == "mjx":
         return None
     rows = row_dofs(m)
     return rows if rows is not None and len(rows) == d._impl.efc_J.shape[0] else None
 
 
+def hessian_setting() -> str:
+    """`HESSIAN_ENV`'s value: mjx (the default: MJX's dense product), rows or groups."""
+    how = os.environ.get(HESSIAN_ENV, "").strip() or "mjx"
+    if how not in ("mjx", "rows", "groups"):
+        raise ValueError(f"{HESSIAN_ENV}={how!r}: use mjx, rows or groups")
+    return how
+
+
 def update_gradient(m, d, ctx):
     """Drop-in for `mujoco.mjx._src.solver._update_gradient` (`supports`): MJX's Hessian (or,
-    with `HESSIAN_ENV=rows`, `hessian`), its solve unrolled."""
+    with `HESSIAN_ENV=rows` or `groups`, `hessian`), its solve unrolled."""
     from mujoco.mjx._src import support
     impl = d._impl
     grad = ctx.Ma - d.qfrc_smooth - ctx.qfrc_constraint
     rows = _hessian_rows(m, d)
     if rows is not None:
-        h = hessian(support.full_m(m, d), impl.efc_J, impl.efc_D * ctx.active, rows)
+        h = hessian(support.full_m(m, d), impl.efc_J, impl.efc_D * ctx.active, rows,
+                    grouped=hessian_setting() == "groups")
         return ctx.replace(grad=grad, Mgrad=substitute(cholesky(h), grad))
     h = support.full_m(m, d) + (impl.efc_J.T * (impl.efc_D * ctx.active)) @ impl.efc_J
     return ctx.replace(grad=grad, Mgrad=cho_solve(0.5 * (h + h.T), grad))

@@ -90,9 +90,10 @@ def _tumbled_states(mx, n, seed):
 def test_hessian_by_rows_is_mjx_hessian(crashing, monkeypatch):
     """`row_dofs` maps every row MJX makes, on flat and on rough ground with `rough_contact`'s
     collisions (no nonzero of J outside it; MJX's own on rough ground were checked too, slow);
-    `hessian` over it is MJX's dense product to rounding, and a step with it
-    (`HESSIAN_ENV=rows`) is MJX's step to rounding; a model with an equality constraint has no
-    map (its rows are not mapped: the dense product stays)."""
+    `hessian` over it, one by one and grouped, is MJX's dense product to rounding, and a step
+    with it (`HESSIAN_ENV=groups`; `rows` was checked too, slow) is MJX's step to rounding; a
+    model with an equality constraint has no map (its rows are not mapped: the dense product
+    stays)."""
     from mujoco import mjx
     from mujoco.mjx._src import support
     from mjx_quad import rough_contact
@@ -108,12 +109,13 @@ def test_hessian_by_rows_is_mjx_hessian(crashing, monkeypatch):
                 d = mjx.forward(mx, s)
                 jac, mass = d._impl.efc_J, support.full_m(mx, d)
                 if not flat:                       # the map alone (a second compile is slow)
-                    return jac, mass, mass
+                    return jac, mass, mass, mass
                 w = d._impl.efc_D * (jnp.arange(jac.shape[0]) % 3 > 0)
-                return jac, mass + (jac.T * w) @ jac, jnp.stack(
-                    [jnp.stack(r) for r in lanes.hessian(mass, jac, w, rows)])
+                return jac, mass + (jac.T * w) @ jac, *(jnp.stack(
+                    [jnp.stack(r) for r in lanes.hessian(mass, jac, w, rows, grouped)])
+                    for grouped in (False, True))
 
-            jac, dense, by_rows = (np.asarray(a) for a in jax.jit(jax.vmap(both))(states))
+            jac, dense, *by_rows = (np.asarray(a) for a in jax.jit(jax.vmap(both))(states))
         assert len(rows) == jac.shape[1]
         mask = np.zeros(jac.shape[1:], bool)
         for r, dofs in enumerate(rows):
@@ -122,14 +124,18 @@ def test_hessian_by_rows_is_mjx_hessian(crashing, monkeypatch):
         assert live.sum() >= 0.7 * live.size and not np.any(jac[:, ~mask]), live.sum()
         assert live[:8].all()                          # the joint limits' rows among them
         assert mask.sum() < 0.7 * mask.size        # the map leaves columns out
-        err = np.abs(by_rows - dense).max((1, 2)) / np.abs(dense).max((1, 2))
-        assert err.max() < 1e-6, (cfg.terrain, err.max())
+        for h in by_rows:                              # one by one, and grouped
+            err = np.abs(h - dense).max((1, 2)) / np.abs(dense).max((1, 2))
+            assert err.max() < 1e-6, (cfg.terrain, err.max())
     mx, states = crashing
     plain = _step(mx, states, False)
-    monkeypatch.setenv(lanes.HESSIAN_ENV, "rows")
+    monkeypatch.setenv(lanes.HESSIAN_ENV, "groups")
     got = _step(mx, states, True)
     err = (np.abs(got - plain).max(-1) / np.abs(plain).max(-1)).max()
     assert 0 < err < 1e-4, err
+    monkeypatch.setenv(lanes.HESSIAN_ENV, "dense")
+    with pytest.raises(ValueError, match="mjx, rows or groups"):
+        lanes.hessian_setting()
     assert lanes.row_dofs(mjx.put_model(mujoco.MjModel.from_xml_string(_LINKED))) is None
 
 
