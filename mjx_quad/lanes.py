@@ -162,6 +162,8 @@ def hessian(mass, jac, weight, rows, grouped=False):
     for r, dofs in enumerate(rows):
         groups.setdefault(dofs, []).append(r)
     for dofs, members in groups.items():
+        if not dofs:                     # a contact of bodies without joints: no entry
+            continue
         if grouped and len(members) > 1:
             jg = _take(_take(jac, members, 0), dofs, 1)
             block = jnp.sum((_take(weight, members, 0)[:, None] * jg)[:, :, None]

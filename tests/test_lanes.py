@@ -139,6 +139,20 @@ def test_hessian_by_rows_is_mjx_hessian(crashing, monkeypatch):
     assert lanes.row_dofs(mjx.put_model(mujoco.MjModel.from_xml_string(_LINKED))) is None
 
 
+def test_hessian_groups_skip_rows_without_dofs():
+    """Rows of no dofs (a contact between bodies without joints) add nothing, grouped or not."""
+    rng = np.random.default_rng(0)
+    rows = [(), (), (0, 2), (0, 2), (1,), (0, 1, 2)]
+    jac = rng.normal(size=(len(rows), 3)) * np.asarray(
+        [[c in dofs for c in range(3)] for dofs in rows])
+    mass, w = _spd(1, b=1, nv=3)[0], rng.uniform(0.5, 2, len(rows))
+    dense = mass + (jac.T * w) @ jac
+    for grouped in (False, True):
+        got = np.asarray([[float(x) for x in r] for r in lanes.hessian(
+            jnp.asarray(mass), jnp.asarray(jac), jnp.asarray(w), rows, grouped)])
+        np.testing.assert_allclose(got, dense, rtol=1e-5)
+
+
 _LINKED = """
 <mujoco>
   <option cone="pyramidal" solver="Newton"/>
