@@ -29,7 +29,7 @@ import mujoco
 from mjx_quad.mjx_import import mjx
 
 _MINVAL = mujoco.mjMINVAL
-SEARCH_ENV = "MJX_QUAD_EXACT_SEARCH"   # a benchmark knob (read at trace time): pairs, sorted, argsort
+SEARCH_ENV = "MJX_QUAD_EXACT_SEARCH"   # a benchmark knob read at trace time: pairs, sorted, argsort
 
 
 def supports(m) -> str | None:
@@ -95,30 +95,35 @@ def minimise_sorted(jaref, jv, efc_d, always, gauss_lin, gauss_quad, argsort: bo
 
     A row with Jv > 0 is active below its kink, one with Jv < 0 above it; so with the kinks in
     order, the derivative at each is the always-active rows' terms plus a suffix sum over the
-    first kind and a prefix sum over the second: a sort and four prefix sums a robot, O(n log n)
+    first kind and a prefix sum over the second: a sort and four scans a robot, O(n log n)
     work instead of the pairs' O(n^2) (76 rows: 5,776 pairs). The same bracket and minimum up to
     the sums' rounding (a row at its own kink adds ~0 either way), so not to the bit.
     `argsort`: sort the kinks' order alone and gather the terms (one key and an index to sort,
-    not five arrays)."""
+    not five arrays). One robot's rows, as `minimise` (vmap for more)."""
     lin = efc_d * jv * jaref
     quad = 0.5 * efc_d * jv * jv
-    kinked = (jv != 0) & ~always
-    kink = jnp.where(kinked, -jaref / jnp.where(kinked, jv, 1.0), jnp.inf)
+    raw = -jaref / jnp.where(jv != 0, jv, 1.0)
+    kinked = (jv != 0) & ~always & ~jnp.isnan(raw)      # a NaN row is never active (as pairs)
+    kink = jnp.where(kinked, raw, jnp.inf)
     up, down = kinked & (jv > 0), kinked & (jv < 0)
     zero = jnp.zeros_like(lin)
     terms = (jnp.where(up, lin, zero), jnp.where(up, quad, zero),
              jnp.where(down, lin, zero), jnp.where(down, quad, zero))
     if argsort:
-        k, order = jax.lax.sort((kink, jax.lax.broadcasted_iota(jnp.int32, kink.shape, kink.ndim - 1)),
-                                dimension=-1, num_keys=1)
+        index = jax.lax.broadcasted_iota(jnp.int32, kink.shape, kink.ndim - 1)
+        k, order = jax.lax.sort((kink, index), dimension=-1, num_keys=1)
         ul, uq, dl, dq = (jnp.take_along_axis(v, order, -1) for v in terms)
     else:
         k, ul, uq, dl, dq = jax.lax.sort((kink, *terms), dimension=-1, num_keys=1)
-    cl, cq, ce, cf = (jnp.cumsum(v, -1) for v in (ul, uq, dl, dq))
+    # Sums over the kinks strictly after (rows with Jv > 0) and before (Jv < 0) each kink, each
+    # its own scan: a total less a prefix would carry every row's rounding, active or not.
+    pad = jnp.zeros_like(k[..., :1])
+    after = [jnp.concatenate([jax.lax.cumsum(v, v.ndim - 1, reverse=True)[..., 1:], pad], -1)
+             for v in (ul, uq)]
+    before = [jnp.concatenate([pad, jnp.cumsum(v, -1)[..., :-1]], -1) for v in (dl, dq)]
     c_lin = gauss_lin + jnp.sum(jnp.where(always, lin, 0.0))
     c_quad = gauss_quad + jnp.sum(jnp.where(always, quad, 0.0))
-    slope = (c_lin + (cl[-1] - cl) + (ce - dl)
-             + 2 * k * (c_quad + (cq[-1] - cq) + (cf - dq)))
+    slope = c_lin + after[0] + before[0] + 2 * k * (c_quad + after[1] + before[1])
     finite = jnp.isfinite(k)
     lo = jnp.max(jnp.where(finite & (slope <= 0), k, -jnp.inf))
     hi = jnp.min(jnp.where(finite & (slope > 0), k, jnp.inf))

@@ -60,6 +60,20 @@ def test_minimise_finds_the_minimum_of_a_piecewise_quadratic():
             by_sort = jax.jit(jax.vmap(lambda *a: line_search.minimise_sorted(*a, argsort=gather)))
             np.testing.assert_allclose(np.asarray(by_sort(*problem), np.float64), pairs,
                                        rtol=1e-6, atol=1e-7)
+    # and where it is hard: no Gauss term, every Jv > 0 and 76 rows weighted up to 1e4 (a total
+    # less a prefix would carry every row's rounding into each slope), and a NaN row (never
+    # active, as in the pairs' search)
+    g = np.random.default_rng(1)
+    hard = [g.normal(size=(2000, 76)).astype(np.float32),
+            np.abs(g.normal(size=(2000, 76))).astype(np.float32),
+            (10 ** g.uniform(0, 4, (2000, 76))).astype(np.float32), np.zeros((2000, 76), bool),
+            (10 * g.normal(size=2000)).astype(np.float32), np.zeros(2000, np.float32)]
+    nan = [a.copy() for a in args]
+    nan[0][:, 3] = np.nan
+    for problem in (hard, nan):
+        pairs = np.asarray(jax.jit(jax.vmap(line_search.minimise))(*problem), np.float64)
+        by_sort = jax.jit(jax.vmap(line_search.minimise_sorted))(*problem)
+        np.testing.assert_allclose(np.asarray(by_sort, np.float64), pairs, rtol=1e-6, atol=1e-7)
 
 
 @pytest.fixture(scope="module")
