@@ -17,13 +17,11 @@ rollout at 16,384 robots, 1.10x at 4,096 (H100); the unrolled code compiles abou
 
 from __future__ import annotations
 
-import os
-
 import jax.numpy as jnp
 import mujoco
 import numpy as np
 
-from mjx_quad import line_search
+from mjx_quad import line_search, xla
 from mjx_quad.mjx_import import mjx
 
 
@@ -191,21 +189,15 @@ def _take(x, index, axis):
     return jnp.take(x, np.asarray(index), axis=axis)
 
 
-def _hessian_rows(m, d):
-    """`row_dofs` where `HESSIAN_ENV` asks for it and it maps `d`'s rows, else None."""
-    how = hessian_setting()
-    if how == "mjx":
-        return None
+def _mapped_rows(m, d):
+    """`row_dofs` where it maps `d`'s rows, else None (MJX's product then)."""
     rows = row_dofs(m)
     return rows if rows is not None and len(rows) == d._impl.efc_J.shape[0] else None
 
 
 def hessian_setting() -> str:
     """`HESSIAN_ENV`'s value: mjx (the default: MJX's dense product), rows or groups."""
-    how = os.environ.get(HESSIAN_ENV, "").strip() or "mjx"
-    if how not in ("mjx", "rows", "groups"):
-        raise ValueError(f"{HESSIAN_ENV}={how!r}: use mjx, rows or groups")
-    return how
+    return xla.knob(HESSIAN_ENV, ("mjx", "rows", "groups"))
 
 
 def update_gradient(m, d, ctx):
@@ -214,10 +206,11 @@ def update_gradient(m, d, ctx):
     from mujoco.mjx._src import support
     impl = d._impl
     grad = ctx.Ma - d.qfrc_smooth - ctx.qfrc_constraint
-    rows = _hessian_rows(m, d)
+    how = hessian_setting()
+    rows = None if how == "mjx" else _mapped_rows(m, d)
     if rows is not None:
         h = hessian(support.full_m(m, d), impl.efc_J, impl.efc_D * ctx.active, rows,
-                    grouped=hessian_setting() == "groups")
+                    grouped=how == "groups")
         return ctx.replace(grad=grad, Mgrad=substitute(cholesky(h), grad))
     h = support.full_m(m, d) + (impl.efc_J.T * (impl.efc_D * ctx.active)) @ impl.efc_J
     return ctx.replace(grad=grad, Mgrad=cho_solve(0.5 * (h + h.T), grad))

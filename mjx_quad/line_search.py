@@ -20,12 +20,11 @@ refused by `supports`.
 
 from __future__ import annotations
 
-import os
-
 import jax
 import jax.numpy as jnp
 import mujoco
 
+from mjx_quad import xla
 from mjx_quad.mjx_import import mjx
 
 _MINVAL = mujoco.mjMINVAL
@@ -154,9 +153,7 @@ def linesearch(m, d, ctx, mul_j=None):
     always = jnp.arange(jv.shape[0]) < impl.ne + impl.nf
     gauss_lin = jnp.dot(ctx.search, ctx.Ma) - jnp.dot(ctx.search, d.qfrc_smooth)
     gauss_quad = 0.5 * jnp.dot(ctx.search, mv)
-    how = os.environ.get(SEARCH_ENV, "").strip() or "pairs"
-    if how not in ("pairs", "sorted", "argsort"):
-        raise ValueError(f"{SEARCH_ENV}={how!r}: use pairs, sorted or argsort")
+    how = xla.knob(SEARCH_ENV, ("pairs", "sorted", "argsort"))
     args = (ctx.Jaref, jv, impl.efc_D, always, gauss_lin, gauss_quad)
     alpha = (minimise(*args, materialise=True) if how == "pairs"
              else minimise_sorted(*args, argsort=how == "argsort"))

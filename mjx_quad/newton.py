@@ -33,12 +33,12 @@ fewer warps; benchmarks/kernel_parts.py, RESULTS.md session 28).
 from __future__ import annotations
 
 import functools
-import os
 
 import jax
 import jax.numpy as jnp
 import mujoco
 
+from mjx_quad import xla
 from mjx_quad.mjx_import import mjx
 
 _MIN_BLOCK = 16   # Triton's dot wants each dimension at least 16
@@ -49,19 +49,9 @@ _WARPS = 4
 BLOCK_ENV = "MJX_QUAD_NEWTON_SEARCH_BLOCK"   # a benchmark knob: the line search's kinks a block
 
 
-def _knob(env: str, allowed: tuple[str, ...], default):
-    """A benchmark knob's integer value from `env` (read at trace time), `default` if unset."""
-    raw = os.environ.get(env, "").strip()
-    if not raw:
-        return default
-    if raw not in allowed:
-        raise ValueError(f"{env}={raw!r}: use {', '.join(allowed)}")
-    return int(raw)
-
-
 def warps() -> int:
     """Warps a kernel's Triton program runs on (`WARPS_ENV`; default 4)."""
-    return _knob(WARPS_ENV, ("1", "2", "4", "8", "16"), _WARPS)
+    return int(xla.knob(WARPS_ENV, ("1", "2", "4", "8", "16"), str(_WARPS)))
 
 
 def _pow2(n: int) -> int:
@@ -82,7 +72,7 @@ def supports(m) -> str | None:
 def search_block() -> int | None:
     """Kinks the fused solver's line search brackets at a time (`BLOCK_ENV`; default, or 0, all
     of them at once)."""
-    return _knob(BLOCK_ENV, ("0", "16", "32", "64"), 0) or None
+    return int(xla.knob(BLOCK_ENV, ("0", "16", "32", "64"))) or None
 
 
 def _iota(rows: int):

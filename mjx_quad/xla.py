@@ -35,6 +35,18 @@ def _accepted(backend: str) -> dict:
     return dict(_CPU)
 
 
+def knob(env: str, allowed: tuple[str, ...], default: str | None = None) -> str:
+    """A benchmark knob's value from the environment variable `env` (read when a program is
+    traced): `default` (the first allowed value if None) when unset; a ValueError naming the
+    allowed values for any other."""
+    raw = os.environ.get(env, "").strip()
+    if not raw:
+        return allowed[0] if default is None else default
+    if raw not in allowed:
+        raise ValueError(f"{env}={raw!r}: use {', '.join(allowed[:-1])} or {allowed[-1]}")
+    return raw
+
+
 def options() -> dict:
     """The compile options for JAX's default backend."""
     if os.environ.get(YNN_ENV, "").strip() == "1":
