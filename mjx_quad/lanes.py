@@ -101,7 +101,7 @@ def solve_factored(upper, x):
     return substitute(low, x)
 
 
-HESSIAN_ENV = "MJX_QUAD_LANES_HESSIAN"   # a benchmark knob (read at trace time): mjx, rows, groups
+HESSIAN_ENV = "MJX_QUAD_LANES_HESSIAN"   # a benchmark knob (read at trace time): groups, rows, mjx
 
 
 def row_dofs(m):
@@ -196,13 +196,16 @@ def _mapped_rows(m, d):
 
 
 def hessian_setting() -> str:
-    """`HESSIAN_ENV`'s value: mjx (the default: MJX's dense product), rows or groups."""
-    return xla.knob(HESSIAN_ENV, ("mjx", "rows", "groups"))
+    """`HESSIAN_ENV`'s value: groups (the default: 1.23x a rollout at 16,384 robots on an H200,
+    session 37), rows (the same sums one row at a time; no faster there, 3x the compile) or mjx
+    (MJX's dense product)."""
+    return xla.knob(HESSIAN_ENV, ("mjx", "rows", "groups"), "groups")
 
 
 def update_gradient(m, d, ctx):
-    """Drop-in for `mujoco.mjx._src.solver._update_gradient` (`supports`): MJX's Hessian (or,
-    with `HESSIAN_ENV=rows` or `groups`, `hessian`), its solve unrolled."""
+    """Drop-in for `mujoco.mjx._src.solver._update_gradient` (`supports`): the Hessian over the
+    rows that touch each entry (`hessian`; MJX's dense product with `HESSIAN_ENV=mjx` or where
+    `row_dofs` has no map), its solve unrolled."""
     from mujoco.mjx._src import support
     impl = d._impl
     grad = ctx.Ma - d.qfrc_smooth - ctx.qfrc_constraint

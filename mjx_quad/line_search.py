@@ -6,7 +6,8 @@ alpha: the Gauss term plus, for each constraint row i that is active (its Jaref_
 continuous, piecewise linear and non-decreasing, with kinks only where a row's activity flips, at
 alpha = -Jaref_i / Jv_i. So the minimum is found without iterating: the
 derivative at every kink (one rows x rows reduction) brackets the minimum between two adjacent
-kinks, where the active set is fixed and the minimum is one division.
+kinks, where the active set is fixed and the minimum is one division. On a GPU the kinks are
+sorted and scanned instead (`minimise_sorted`, `search_setting`), the same minimum.
 
 MJX's own line search (`zoom`, MuJoCo's) brackets and bisects towards the same minimum, up to
 `ls_iterations` trips of three evaluations each stopped at `ls_tolerance`; on a GPU each trip is a
@@ -143,6 +144,14 @@ def _between(lo, hi, jaref, jv, always, lin, quad, gauss_lin, gauss_quad):
     return jnp.clip(alpha, lo, hi)         # rounding may put it a hair outside the bracket
 
 
+def search_setting() -> str:
+    """`SEARCH_ENV`'s value: sorted on a GPU (`minimise_sorted`: 1.02x a rollout at 16,384
+    robots on an H200, session 37), pairs elsewhere (`minimise`: the sort is the CPU's slowest
+    op, 1.8x slower there); argsort sorts by index (a benchmark variant)."""
+    gpu = jax.default_backend() == "gpu"
+    return xla.knob(SEARCH_ENV, ("pairs", "sorted", "argsort"), "sorted" if gpu else "pairs")
+
+
 def linesearch(m, d, ctx, mul_j=None):
     """Drop-in for `mujoco.mjx._src.solver._linesearch`: moves `ctx` (qacc, Ma, Jaref) to the
     exact minimum along `ctx.search`; `mul_j(J, v)` for J v if given (`lanes.mul_j`)."""
@@ -153,7 +162,7 @@ def linesearch(m, d, ctx, mul_j=None):
     always = jnp.arange(jv.shape[0]) < impl.ne + impl.nf
     gauss_lin = jnp.dot(ctx.search, ctx.Ma) - jnp.dot(ctx.search, d.qfrc_smooth)
     gauss_quad = 0.5 * jnp.dot(ctx.search, mv)
-    how = xla.knob(SEARCH_ENV, ("pairs", "sorted", "argsort"))
+    how = search_setting()
     args = (ctx.Jaref, jv, impl.efc_D, always, gauss_lin, gauss_quad)
     alpha = (minimise(*args, materialise=True) if how == "pairs"
              else minimise_sorted(*args, argsort=how == "argsort"))

@@ -58,10 +58,12 @@ def _step(mx, states, on, fused=False):
         lambda s: solver_loop.step(mx, s, False, "exact", fused, lanes_on=on).qacc))(states))
 
 
-def test_step_is_mjx_step(crashing):
-    """One step from contact-rich states: MJX's own to rounding (not to the bit: it is other
-    code), and a repeat that is exact; off where the solver is fused."""
+def test_step_is_mjx_step(crashing, monkeypatch):
+    """One step from contact-rich states, with MJX's dense Hessian (`HESSIAN_ENV=mjx`; the
+    default's is checked below): MJX's own to rounding (not to the bit: it is other code), and a
+    repeat that is exact; off where the solver is fused."""
     mx, states = crashing
+    monkeypatch.setenv(lanes.HESSIAN_ENV, "mjx")
     plain = _step(mx, states, False)
     got = _step(mx, states, True)
     assert np.abs(plain).max() > 1.0
@@ -91,7 +93,7 @@ def test_hessian_by_rows_is_mjx_hessian(crashing, monkeypatch):
     """`row_dofs` maps every row MJX makes, on flat and on rough ground with `rough_contact`'s
     collisions (no nonzero of J outside it; MJX's own on rough ground were checked too, slow);
     `hessian` over it, one by one and grouped, is MJX's dense product to rounding, and a step
-    with it (`HESSIAN_ENV=groups`; `rows` was checked too, slow) is MJX's step to rounding; a
+    with it (the default, `HESSIAN_ENV=groups`; `rows` was checked too, slow) is MJX's step to rounding; a
     model with an equality constraint has no map (its rows are not mapped: the dense product
     stays)."""
     from mujoco import mjx
@@ -129,7 +131,8 @@ def test_hessian_by_rows_is_mjx_hessian(crashing, monkeypatch):
             assert err.max() < 1e-6, (cfg.terrain, err.max())
     mx, states = crashing
     plain = _step(mx, states, False)
-    monkeypatch.setenv(lanes.HESSIAN_ENV, "groups")
+    monkeypatch.delenv(lanes.HESSIAN_ENV, raising=False)
+    assert lanes.hessian_setting() == "groups"
     got = _step(mx, states, True)
     err = (np.abs(got - plain).max(-1) / np.abs(plain).max(-1)).max()
     assert 0 < err < 1e-4, err
@@ -220,6 +223,9 @@ def test_setting_is_checked_and_defaults_on_a_gpu(monkeypatch):
     wide = solver_loop.LANES_MIN_ROBOTS
     assert rollout.resolved(cfg, mx, wide).lanes is False               # this CPU
     monkeypatch.setattr(jax, "default_backend", lambda: "gpu")
+    from mjx_quad import line_search
+    monkeypatch.delenv(line_search.SEARCH_ENV, raising=False)
+    assert line_search.search_setting() == "sorted"                    # the GPU's search
     assert not solver_loop.lanes_for(mx, None, False)                  # one robot
     assert solver_loop.lanes_for(mx, None, False, wide)
     assert not solver_loop.lanes_for(elliptic, None, False, wide)

@@ -101,7 +101,10 @@ def test_exact_line_search_is_mjx_line_search_converged(vigorous):
     rel = lambda a, b: (np.abs(a - b).max(-1) / np.abs(b).max(-1)).max()
     ref = solve(conv, "zoom")
     assert np.abs(ref).max() > 1.0 and rel(solve(conv, "exact"), ref) < 1e-4
-    # the sorted kinks' search (a benchmark knob, read at trace time) in a whole step
+    # the sorted kinks' search (the GPU's default, read at trace time) in a whole step
+    with pytest.MonkeyPatch.context() as mp:
+        mp.delenv(line_search.SEARCH_ENV, raising=False)
+        assert line_search.search_setting() == "pairs"                # this CPU
     for how in ("sorted", "argsort"):
         with pytest.MonkeyPatch.context() as mp:
             mp.setenv(line_search.SEARCH_ENV, how)
