@@ -85,6 +85,9 @@ _SCOPED = {"smooth": ("kinematics", "com_pos", "crb", "factor_m", "solve_m", "co
 STAGES = ("fwd_position", "fwd_velocity", "fwd_actuation", "fwd_acceleration", "solve", "euler",
           *(f for fs in _SCOPED.values() for f in fs))
 _META = re.compile(r'^\s+(?:ROOT )?%(\S+) = .*?metadata=\{op_name="([^"]*)"')
+_SHAPE = re.compile(r'^\s+(?:ROOT )?%(\S+) = (\([^=]*?\)|\S+) ')
+_FRAME = re.compile(r'^\s+(?:ROOT )?%(\S+) = .*?metadata=\{[^}]*stack_frame_id=(\d+)')
+_TABLE = re.compile(r'^(\d+) (?:"(.*)"|\{(.*)\})$')
 NESTING = ("while", "conditional", "call")   # CPU thunks that contain other thunks
 
 
@@ -113,6 +116,40 @@ def sources(hlo: str) -> dict[str, str]:
         m = _META.match(line)
         if m:
             out[m.group(1)] = m.group(2)
+    return out
+
+
+def origins(hlo: str) -> dict[str, str]:
+    """HLO instruction name -> "shape at file:line" of the Python line it was traced from (the
+    op's innermost stack frame, from the HLO text's FileNames, FileLocations and StackFrames
+    tables), so that a kernel whose op name says little ("vmap()/sub") can still be found."""
+    tables, current = collections.defaultdict(dict), None
+    for line in hlo.splitlines():
+        if line in ("FileNames", "FunctionNames", "FileLocations", "StackFrames"):
+            current = line
+            continue
+        m = _TABLE.match(line) if current else None
+        if not m:
+            current = None if not line.strip() or line.startswith(("HloModule", " ", "%", "ENTRY")) \
+                else current
+            continue
+        fields = m.group(2) if m.group(2) is not None else dict(
+            kv.split("=") for kv in m.group(3).split())
+        tables[current][m.group(1)] = fields
+
+    def place(frame: str) -> str:
+        loc = tables["FileLocations"].get(tables["StackFrames"].get(frame, {}).get(
+            "file_location_id", ""), {})
+        path = tables["FileNames"].get(loc.get("file_name_id", ""), "")
+        return f"{Path(path).name}:{loc['line']}" if path and "line" in loc else ""
+
+    shapes = {m.group(1): m.group(2) for m in map(_SHAPE.match, hlo.splitlines()) if m}
+    frames = {m.group(1): m.group(2) for m in map(_FRAME.match, hlo.splitlines()) if m}
+    out = {}
+    for op, shape in shapes.items():
+        short = shape.split("{")[0] if not shape.startswith("(") else "tuple"
+        where = place(frames[op]) if op in frames else ""
+        out[op] = f"{short} at {where}" if where else short
     return out
 
 
@@ -173,7 +210,7 @@ def _variant(cfg, name, label, batch, steps, top, listed, hlo_dir):
     compiled = fn.lower(g).compile()
     compile_s = time.perf_counter() - t0
     text = compiled.as_text()
-    names = sources(text)
+    names, where = sources(text), origins(text)
     if hlo_dir:
         Path(hlo_dir).mkdir(parents=True, exist_ok=True)
         (Path(hlo_dir) / f"{label}.hlo.txt").write_text(text)
@@ -206,16 +243,17 @@ def _variant(cfg, name, label, batch, steps, top, listed, hlo_dir):
                 acc[1] += d
     ranked = sorted(by_op.items(), key=lambda kv: -kv[1][1])[:top]
     tail = lambda op: "/".join(names.get(op, "").split("/")[-2:])
-    table = [f"| {op} | `{tail(op)}` | {n / steps:.1f} | {d / steps / 1e3:.1f} |"
-             for op, (n, d) in ranked]
+    table = [f"| {op} | `{tail(op)}` | {where.get(op, '')} | {n / steps:.1f} | "
+             f"{d / steps / 1e3:.1f} |" for op, (n, d) in ranked]
     stages = [f"| {k} | {n / steps:.1f} | {d / steps / 1e3:.1f} |"
               for k, (n, d) in sorted(by_stage.items(), key=lambda kv: -kv[1][1])]
     for want in listed:   # every op of a stage, with its whole JAX op name
         ops = [(op, nd) for op, nd in by_op.items() if stage(names.get(op, "")) == want]
-        print(f"\n{label}: every op of stage {want}, per step\n\n| op | JAX op | launches/step "
-              f"| us/step |\n|---|---|---|---|")
+        print(f"\n{label}: every op of stage {want}, per step\n\n| op | JAX op | output at "
+              f"source line | launches/step | us/step |\n|---|---|---|---|---|")
         for op, (n, d) in sorted(ops, key=lambda kv: -kv[1][1]):
-            print(f"| {op} | `{names.get(op, '')}` | {n / steps:.1f} | {d / steps / 1e3:.1f} |")
+            print(f"| {op} | `{names.get(op, '')}` | {where.get(op, '')} | {n / steps:.1f} | "
+                  f"{d / steps / 1e3:.1f} |")
     return row, (table, stages), on_gpu
 
 
@@ -252,7 +290,8 @@ def main():
     for name, (table, stages), on_gpu in tops:
         where = "GPU kernels" if on_gpu else "host XLA thunks (no GPU trace)"
         print(f"\n{name}: the {len(table)} ops with the most {where} time, per step\n")
-        print("| op | JAX op | launches/step | us/step |\n|---|---|---|---|")
+        print("| op | JAX op | output at source line | launches/step | us/step |\n"
+              "|---|---|---|---|---|")
         print("\n".join(table))
         print(f"\n{name}: {where} by stage of the step (innermost scope), per step\n")
         print("| stage | launches/step | us/step |\n|---|---|---|")

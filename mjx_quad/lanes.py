@@ -111,40 +111,21 @@ def row_dofs(m):
     does not map (equality, tendon or ball-joint limits, elliptic cones, culled contacts). The
     contacts come from MJX's own grouping, each pair repeated by its collision function's contact
     count, so `rough_contact`'s functions, while installed, are counted as they run."""
-    from mujoco.mjx._src import collision_driver as cd
+    from mjx_quad.contact_jacobian import chain, slots
     jt, limited = np.asarray(m.jnt_type), np.asarray(m.jnt_limited).astype(bool)
     if (m.neq or m.ntendon or m.opt.cone != mjx.ConeType.PYRAMIDAL
             or np.any(limited & (jt == int(mujoco.mjtJoint.mjJNT_BALL)))):
         return None
-    try:
-        if cd._numeric(m, "max_geom_pairs") > -1 or cd._numeric(m, "max_contact_points") > -1:
-            return None
-        groups = cd._geom_groups(m)
-        counts = {key: int(cd._COLLISION_FUNC[key.types].ncon) for key in groups}
-    except (AttributeError, KeyError, TypeError):   # another MJX's internals
+    contacts = slots(m)
+    if contacts is None or any(dim not in (1, 3, 4, 6) for dim, _, _ in contacts):
         return None
-    parent, dof_body, geom_body = (np.asarray(a) for a in (m.body_parentid, m.dof_bodyid,
-                                                           m.geom_bodyid))
-
-    def chain(b):
-        out = set()
-        while b > 0:
-            out.add(int(b))
-            b = parent[b]
-        return out
-
+    geom_body = np.asarray(m.geom_bodyid)
     slide_hinge = np.isin(jt, (int(mujoco.mjtJoint.mjJNT_SLIDE), int(mujoco.mjtJoint.mjJNT_HINGE)))
     rows = [(int(m.jnt_dofadr[j]),) for j in np.nonzero(limited & slide_hinge)[0]]
-    contacts = []
-    for key, pairs in groups.items():
-        for g1, g2, _ in pairs:
-            bodies = sorted(chain(geom_body[g1]) | chain(geom_body[g2]))
-            dofs = tuple(int(i) for i in np.nonzero(np.isin(dof_body, bodies))[0])
-            contacts += [(int(key.condim), dofs)] * counts[key]
-    if any(dim not in (1, 3, 4, 6) for dim, _ in contacts):
-        return None
-    for dim in (1, 3, 4, 6):   # make_constraint's order: frictionless, then pyramids by condim
-        rows += [dofs for c, dofs in contacts if c == dim for _ in range(max(1, 2 * (dim - 1)))]
+    for dim, g1, g2 in contacts:   # make_constraint's order: frictionless, then pyramids by condim
+        on = chain(m, geom_body[g1]) | chain(m, geom_body[g2])
+        dofs = tuple(int(i) for i in np.nonzero(on)[0])
+        rows += [dofs] * max(1, 2 * (dim - 1))
     return rows
 
 

@@ -29,7 +29,8 @@ from mjx_quad import xla
 from mjx_quad.mjx_import import mjx
 
 _MINVAL = mujoco.mjMINVAL
-SEARCH_ENV = "MJX_QUAD_EXACT_SEARCH"   # a benchmark knob read at trace time: pairs, sorted, argsort
+SEARCH_ENV = "MJX_QUAD_EXACT_SEARCH"   # a benchmark knob read at trace time: pairs, sorted, ...
+_SORTS = {"sorted": "terms", "argsort": "index", "signed": "signed"}   # its values' sorts
 
 
 def supports(m) -> str | None:
@@ -90,7 +91,7 @@ def minimise(jaref, jv, efc_d, always, gauss_lin, gauss_quad, block: int | None 
     return _between(lo, hi, jaref, jv, always, lin, quad, gauss_lin, gauss_quad)
 
 
-def minimise_sorted(jaref, jv, efc_d, always, gauss_lin, gauss_quad, argsort: bool = False):
+def minimise_sorted(jaref, jv, efc_d, always, gauss_lin, gauss_quad, form: str = "terms"):
     """`minimise` by sorting the kinks instead of summing over every (row, kink) pair.
 
     A row with Jv > 0 is active below its kink, one with Jv < 0 above it; so with the kinks in
@@ -98,8 +99,11 @@ def minimise_sorted(jaref, jv, efc_d, always, gauss_lin, gauss_quad, argsort: bo
     first kind and a prefix sum over the second: a sort and four scans a robot, O(n log n)
     work instead of the pairs' O(n^2) (76 rows: 5,776 pairs). The same bracket and minimum up to
     the sums' rounding (a row at its own kink adds ~0 either way), so not to the bit.
-    `argsort`: sort the kinks' order alone and gather the terms (one key and an index to sort,
-    not five arrays). One robot's rows, as `minimise` (vmap for more)."""
+    `form`: what the sort carries with the kinks: "terms" (the four terms, five arrays),
+    "index" (their order alone, then a gather of the terms: two arrays) or "signed" (each row's
+    two terms, the quadratic one signed by Jv: three arrays; the same terms after the sort, so
+    the same minimum as "terms" where no kinks tie). One robot's rows, as `minimise` (vmap for
+    more)."""
     lin = efc_d * jv * jaref
     quad = 0.5 * efc_d * jv * jv
     raw = -jaref / jnp.where(jv != 0, jv, 1.0)
@@ -109,12 +113,22 @@ def minimise_sorted(jaref, jv, efc_d, always, gauss_lin, gauss_quad, argsort: bo
     zero = jnp.zeros_like(lin)
     terms = (jnp.where(up, lin, zero), jnp.where(up, quad, zero),
              jnp.where(down, lin, zero), jnp.where(down, quad, zero))
-    if argsort:
+    if form == "index":
         index = jax.lax.broadcasted_iota(jnp.int32, kink.shape, kink.ndim - 1)
         k, order = jax.lax.sort((kink, index), dimension=-1, num_keys=1)
         ul, uq, dl, dq = (jnp.take_along_axis(v, order, -1) for v in terms)
-    else:
+    elif form == "signed":               # quad >= 0, so its sign bit can say up or down
+        on = up | down
+        k, sl, sq = jax.lax.sort((kink, jnp.where(on, lin, zero),
+                                  jnp.where(on, jnp.copysign(quad, jv), zero)),
+                                 dimension=-1, num_keys=1)
+        is_up = ~jnp.signbit(sq)
+        ul, uq = jnp.where(is_up, sl, zero), jnp.where(is_up, sq, zero)
+        dl, dq = jnp.where(is_up, zero, sl), jnp.where(is_up, zero, -sq)
+    elif form == "terms":
         k, ul, uq, dl, dq = jax.lax.sort((kink, *terms), dimension=-1, num_keys=1)
+    else:
+        raise ValueError(f"form={form!r}: use terms, index or signed")
     # Sums over the kinks strictly after (rows with Jv > 0) and before (Jv < 0) each kink, each
     # its own scan: a total less a prefix would carry every row's rounding, active or not.
     pad = jnp.zeros_like(k[..., :1])
@@ -147,9 +161,10 @@ def _between(lo, hi, jaref, jv, always, lin, quad, gauss_lin, gauss_quad):
 def search_setting() -> str:
     """`SEARCH_ENV`'s value: sorted on a GPU (`minimise_sorted`: 1.02x a rollout at 16,384
     robots on an H200, session 37), pairs elsewhere (`minimise`: the sort is the CPU's slowest
-    op, 1.8x slower there); argsort sorts by index (a benchmark variant)."""
+    op, 1.8x slower there); argsort and signed sort fewer arrays with the kinks (benchmark
+    variants, `minimise_sorted`'s forms)."""
     gpu = jax.default_backend() == "gpu"
-    return xla.knob(SEARCH_ENV, ("pairs", "sorted", "argsort"), "sorted" if gpu else "pairs")
+    return xla.knob(SEARCH_ENV, ("pairs", *_SORTS), "sorted" if gpu else "pairs")
 
 
 def linesearch(m, d, ctx, mul_j=None):
@@ -165,6 +180,6 @@ def linesearch(m, d, ctx, mul_j=None):
     how = search_setting()
     args = (ctx.Jaref, jv, impl.efc_D, always, gauss_lin, gauss_quad)
     alpha = (minimise(*args, materialise=True) if how == "pairs"
-             else minimise_sorted(*args, argsort=how == "argsort"))
+             else minimise_sorted(*args, form=_SORTS[how]))
     return ctx.replace(qacc=ctx.qacc + alpha * ctx.search, Ma=ctx.Ma + alpha * mv,
                        Jaref=ctx.Jaref + alpha * jv)

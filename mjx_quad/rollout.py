@@ -35,6 +35,7 @@ import jax
 import jax.numpy as jnp
 
 from mjx_quad import body, morphology, policy, rough_contact, solver_loop, terrain
+from mjx_quad import contact_jacobian  # noqa: F401  (installs its drop-in for MJX's contact rows)
 from mjx_quad.config import TIMESTEP, ConfigError, MissingPackageError
 from mjx_quad.mjx_import import mjx
 from mjx_quad.pytree import pytree_dataclass

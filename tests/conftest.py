@@ -143,3 +143,21 @@ def run_notebook(name: str, env: dict, cwd) -> tuple[str, int]:
     outputs = [o for c in nb.cells if c.cell_type == "code" for o in c.get("outputs", [])]
     text = "".join(o.get("text", "") for o in outputs)
     return text, sum("image/png" in o.get("data", {}) for o in outputs)
+
+
+def tumbled_states(mx, n: int, seed: int):
+    """`n` states that light most constraint rows: the torso at 0-0.15 m, tilted at random, the
+    joints at -3..3 rad (past their limits), N(0, 3) velocities."""
+    import jax
+    import jax.numpy as jnp
+    import numpy as np
+    from mujoco import mjx
+    rng = np.random.default_rng(seed)
+    d = mjx.make_data(mx)
+    q = np.tile(np.asarray(d.qpos), (n, 1))
+    quat = rng.normal(size=(n, 4)) + [3, 0, 0, 0]
+    q[:, 2], q[:, 3:7] = rng.uniform(0, 0.15, n), quat / np.linalg.norm(quat, axis=1)[:, None]
+    q[:, 7:] = rng.uniform(-3, 3, (n, mx.nq - 7))
+    v = rng.normal(0, 3, (n, mx.nv))
+    return jax.vmap(lambda a, b: d.replace(qpos=a, qvel=b))(jnp.asarray(q, jnp.float32),
+                                                        jnp.asarray(v, jnp.float32))

@@ -11,7 +11,7 @@ import pytest
 
 from mjx_quad import Config, ConfigError, lanes, rollout, solver_loop
 
-from conftest import TINY, crashing_states
+from conftest import TINY, crashing_states, tumbled_states
 
 
 def _spd(seed, b=6, nv=14):
@@ -74,21 +74,6 @@ def test_step_is_mjx_step(crashing, monkeypatch):
     assert not solver_loop.lanes_for(mx, None, True, 10**6)
 
 
-def _tumbled_states(mx, n, seed):
-    """`n` states that light most constraint rows: the torso at 0-0.15 m, tilted at random, the
-    joints at -3..3 rad (past their limits), N(0, 3) velocities."""
-    from mujoco import mjx
-    rng = np.random.default_rng(seed)
-    d = mjx.make_data(mx)
-    q = np.tile(np.asarray(d.qpos), (n, 1))
-    quat = rng.normal(size=(n, 4)) + [3, 0, 0, 0]
-    q[:, 2], q[:, 3:7] = rng.uniform(0, 0.15, n), quat / np.linalg.norm(quat, axis=1)[:, None]
-    q[:, 7:] = rng.uniform(-3, 3, (n, mx.nq - 7))
-    v = rng.normal(0, 3, (n, mx.nv))
-    return jax.vmap(lambda a, b: d.replace(qpos=a, qvel=b))(jnp.asarray(q, jnp.float32),
-                                                        jnp.asarray(v, jnp.float32))
-
-
 def test_hessian_by_rows_is_mjx_hessian(crashing, monkeypatch):
     """`row_dofs` maps every row MJX makes, on flat and on rough ground with `rough_contact`'s
     collisions (no nonzero of J outside it; MJX's own on rough ground were checked too, slow);
@@ -105,7 +90,7 @@ def test_hessian_by_rows_is_mjx_hessian(crashing, monkeypatch):
         flat = cfg.terrain == "flat"
         with rough_contact.colliding_as(cfg):
             rows = lanes.row_dofs(mx)
-            states = _tumbled_states(mx, 64, seed=1)
+            states = tumbled_states(mx, 64, seed=1)
 
             def both(s):
                 d = mjx.forward(mx, s)

@@ -56,10 +56,13 @@ def test_minimise_finds_the_minimum_of_a_piecewise_quadratic():
     tied = [np.concatenate([a, a[:, : rows // 2]], 1) if a.ndim == 2 else a for a in args]
     for problem in (args, tied):
         pairs = np.asarray(jax.jit(jax.vmap(line_search.minimise))(*problem), np.float64)
-        for gather in (False, True):
-            by_sort = jax.jit(jax.vmap(lambda *a: line_search.minimise_sorted(*a, argsort=gather)))
-            np.testing.assert_allclose(np.asarray(by_sort(*problem), np.float64), pairs,
-                                       rtol=1e-6, atol=1e-7)
+        got = {}
+        for form in ("terms", "index", "signed"):
+            by_sort = jax.jit(jax.vmap(lambda *a: line_search.minimise_sorted(*a, form=form)))
+            got[form] = np.asarray(by_sort(*problem), np.float64)
+            np.testing.assert_allclose(got[form], pairs, rtol=1e-6, atol=1e-7)
+        if problem is args:              # no tied kinks: the same sorted terms, to the bit
+            np.testing.assert_array_equal(got["signed"], got["terms"])
     # and where it is hard: no Gauss term, every Jv > 0 and 76 rows weighted up to 1e4 (a total
     # less a prefix would carry every row's rounding into each slope), and a NaN row (never
     # active, as in the pairs' search)
@@ -72,8 +75,12 @@ def test_minimise_finds_the_minimum_of_a_piecewise_quadratic():
     nan[0][:, 3] = np.nan
     for problem in (hard, nan):
         pairs = np.asarray(jax.jit(jax.vmap(line_search.minimise))(*problem), np.float64)
-        by_sort = jax.jit(jax.vmap(line_search.minimise_sorted))(*problem)
-        np.testing.assert_allclose(np.asarray(by_sort, np.float64), pairs, rtol=1e-6, atol=1e-7)
+        for form in ("terms", "signed"):
+            by_sort = jax.jit(jax.vmap(lambda *a: line_search.minimise_sorted(*a, form=form)))
+            np.testing.assert_allclose(np.asarray(by_sort(*problem), np.float64), pairs,
+                                       rtol=1e-6, atol=1e-7)
+    with pytest.raises(ValueError, match="terms, index or signed"):
+        line_search.minimise_sorted(*[a[0] for a in args], form="keys")
 
 
 @pytest.fixture(scope="module")
@@ -105,7 +112,7 @@ def test_exact_line_search_is_mjx_line_search_converged(vigorous):
     with pytest.MonkeyPatch.context() as mp:
         mp.delenv(line_search.SEARCH_ENV, raising=False)
         assert line_search.search_setting() == "pairs"                # this CPU
-    for how in ("sorted", "argsort"):
+    for how in ("sorted", "argsort", "signed"):
         with pytest.MonkeyPatch.context() as mp:
             mp.setenv(line_search.SEARCH_ENV, how)
             assert rel(solve(conv, "exact"), ref) < 1e-4
