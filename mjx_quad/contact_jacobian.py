@@ -15,12 +15,18 @@ not map (condim 4 or 6, a culled contact list).
 
 from __future__ import annotations
 
+import collections
+
 import jax.numpy as jnp
 import numpy as np
 
 from mjx_quad import xla
 
 JACOBIAN_ENV = "MJX_QUAD_CONTACT_JACOBIAN"   # a benchmark knob: mjx (MJX's), chains (`jacobian`)
+# The contact geoms arrays MJX's collision returned lately (strong references, so an id is never
+# reused): contacts of any other provenance (e.g. `mjx.put_data`'s, in MuJoCo's order) keep
+# MJX's rows, since `slots` is MJX's collision's order only.
+_COLLIDED = collections.deque(maxlen=16)
 
 
 def setting() -> str:
@@ -35,6 +41,9 @@ def slots(m):
     internals are not the ones read here. `rough_contact`'s functions, while installed, are
     counted as they run."""
     from mujoco.mjx._src import collision_driver as cd
+    from mujoco.mjx._src.types import DisableBit
+    if m.opt.disableflags & DisableBit.CONTACT:
+        return []
     try:
         if cd._numeric(m, "max_geom_pairs") > -1 or cd._numeric(m, "max_contact_points") > -1:
             return None
@@ -59,9 +68,11 @@ def chain(m, body: int) -> np.ndarray:
 
 
 def _mapped(m, d, condim):
-    """The slots of `d`'s contacts of `condim`, or None where `slots` does not map them."""
+    """The slots of `d`'s contacts of `condim`, or None where `slots` does not map them (among
+    those, contacts that MJX's collision did not make in this trace)."""
     from mujoco.mjx._src.types import ConeType
-    if condim != 3 or m.opt.cone != ConeType.PYRAMIDAL:
+    geom = d._impl.contact.geom
+    if condim != 3 or m.opt.cone != ConeType.PYRAMIDAL or not any(g is geom for g in _COLLIDED):
         return None
     every = slots(m)
     dims = np.asarray(d._impl.contact.dim)
@@ -115,18 +126,26 @@ def rows(m, d, condim):
     return efc.replace(J=j)
 
 
+def _collision(m, d):
+    """MJX's `collision_driver.collision`, noting the contacts it made (`_COLLIDED`)."""
+    d = _COLLISION(m, d)
+    _COLLIDED.append(d._impl.contact.geom)
+    return d
+
+
 def _install() -> bool:
-    global _PYRAMIDAL
+    global _PYRAMIDAL, _COLLISION
     try:
-        from mujoco.mjx._src import constraint
+        from mujoco.mjx._src import collision_driver, constraint
     except ImportError:
         return False
     if getattr(constraint, "_efc_contact_pyramidal", None) is rows:
         return True
-    if not callable(getattr(constraint, "_efc_contact_pyramidal", None)):
+    if not (callable(getattr(constraint, "_efc_contact_pyramidal", None))
+            and callable(getattr(collision_driver, "collision", None))):
         return False
-    _PYRAMIDAL = constraint._efc_contact_pyramidal
-    constraint._efc_contact_pyramidal = rows
+    _PYRAMIDAL, _COLLISION = constraint._efc_contact_pyramidal, collision_driver.collision
+    constraint._efc_contact_pyramidal, collision_driver.collision = rows, _collision
     return True
 
 

@@ -114,6 +114,7 @@ def row_dofs(m):
     from mjx_quad.contact_jacobian import chain, slots
     jt, limited = np.asarray(m.jnt_type), np.asarray(m.jnt_limited).astype(bool)
     if (m.neq or m.ntendon or m.opt.cone != mjx.ConeType.PYRAMIDAL
+            or m.opt.disableflags & mjx.DisableBit.CONSTRAINT
             or np.any(limited & (jt == int(mujoco.mjtJoint.mjJNT_BALL)))):
         return None
     contacts = slots(m)

@@ -62,21 +62,44 @@ def test_step_with_chains_is_mjx_step(monkeypatch):
     got = step()
     assert np.abs(plain).max() > 1.0
     err = (np.abs(got - plain).max(-1) / np.abs(plain).max(-1)).max()
-    assert 0 <= err < 1e-4, err
+    assert 0 < err < 1e-4, err                       # other code: rounding moved
     np.testing.assert_array_equal(step(), got)
     monkeypatch.setenv(cj.JACOBIAN_ENV, "sparse")
     with pytest.raises(ValueError, match="mjx or chains"):
         cj.setting()
 
 
-def test_unmapped_contacts_keep_mjx_rows():
-    """Elliptic cones, condim 4 and a culled contact list are left to MJX (no map)."""
+def test_unmapped_contacts_keep_mjx_rows(monkeypatch):
+    """Elliptic cones, condim 4, a culled contact list and contacts that MJX's collision did not
+    make (`mjx.put_data`'s, in MuJoCo's order) are left to MJX; disabled contacts have no slots."""
     from mujoco import mjx
+    from mujoco.mjx._src import collision_driver, constraint
     mx = rollout.make_mjx_model(TINY)
-    d = mjx.make_data(mx)
+    d = collision_driver.collision(mx, mjx.make_data(mx))
     assert cj._mapped(mx, d, 3) is not None and cj._mapped(mx, d, 4) is None
+    assert cj._mapped(mx, mjx.make_data(mx), 3) is None         # not from MJX's collision
     elliptic = mx.replace(opt=mx.opt.replace(cone=mjx.ConeType.ELLIPTIC))
     assert cj._mapped(elliptic, d, 3) is None
+    off = mx.replace(opt=mx.opt.replace(disableflags=mx.opt.disableflags
+                                        | mjx.DisableBit.CONTACT))
+    assert cj.slots(off) == []
+    # three spheres stacked on the floor: MuJoCo's two contacts packed into MJX's six slots
+    m = mujoco.MjModel.from_xml_string(
+        '<mujoco><worldbody><geom type="plane" size="2 2 .1"/>'
+        '<body pos="0 0 0.04"><freejoint/><geom type="sphere" size=".05"/></body>'
+        '<body pos="0.09 0 0.3"><freejoint/><geom type="sphere" size=".05"/></body>'
+        '<body pos="0 0 0.13"><freejoint/><geom type="sphere" size=".05"/></body>'
+        '</worldbody></mujoco>')
+    data = mujoco.MjData(m)
+    mujoco.mj_forward(m, data)
+    small, packed = mjx.put_model(m), mjx.put_data(m, data)
+    jac = {}
+    for how in ("mjx", "chains"):
+        monkeypatch.setenv(cj.JACOBIAN_ENV, how)
+        jac[how] = np.asarray(jax.jit(lambda a: constraint.make_constraint(small, a)._impl.efc_J)(
+            packed))
+    assert np.abs(jac["mjx"]).max() > 0.5
+    np.testing.assert_array_equal(jac["chains"], jac["mjx"])
     spec = mujoco.MjModel.from_xml_string(
         '<mujoco><custom><numeric name="max_contact_points" data="2"/></custom><worldbody>'
         '<geom type="plane" size="1 1 1"/><body pos="0 0 0.1"><freejoint/>'
