@@ -25,7 +25,7 @@ are one kernel too (`newton.solve_mass`).
 `step(..., lanes_on=True)` (`Config.lanes`, on by default on a GPU for programs of at least
 4,096 robots, where the solver is not fused) writes the solver's and the mass matrix's Cholesky
 solves and the J v, J' f products as elementwise code (`lanes`; 1.18x at 16,384 robots on an
-H100).
+H100), and sums its Hessian over only the rows that touch each entry (1.23x more, H200).
 
 `step(..., sums=True)` (`Config.static_sums`, on by default on a GPU) runs MJX's sums up the body
 tree as additions instead of scatter-adds (`static_sums`; 136 -> 88 kernels and 1.59x at batch
