@@ -12,15 +12,17 @@ the machine's drift.
 import argparse
 import functools
 import sys
-import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import jax  # noqa: E402
 import numpy as np  # noqa: E402
 
 from mjx_quad import line_search  # noqa: E402
+
+import timing  # noqa: E402  (benchmarks/timing.py)
 
 
 def problems(batch: int, rows: int, seed: int = 0):
@@ -53,19 +55,11 @@ def main() -> None:
           "|---|---|---|---|")
     first = None
     for name in [*FORMS, "pairs"]:
-        t0 = time.perf_counter()
-        run = jax.jit(jax.vmap(FORMS[name]))
-        alpha = np.asarray(run(*args))
-        compile_s, times = time.perf_counter() - t0, []
-        for _ in range(a.calls):
-            t0 = time.perf_counter()
-            run(*args).block_until_ready()
-            times.append(time.perf_counter() - t0)
+        alpha, compile_s, best, median = timing.piece(FORMS[name], args, a.calls)
         first = alpha if first is None else first
         same = float(np.max(np.abs(alpha - first) / (1 + np.abs(first))))
-        print(f"| {name} | {compile_s:.2f} | {1e3 * min(times):.3f} | "
-              f"{1e3 * float(np.median(times)):.3f} |" + (f" (differs by {same:.1e})" if same
-                                                          else ""), flush=True)
+        print(f"| {name} | {compile_s:.2f} | {best:.3f} | {median:.3f} |"
+              + (f" (differs by {same:.1e})" if same else ""), flush=True)
 
 
 if __name__ == "__main__":

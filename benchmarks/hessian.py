@@ -10,10 +10,10 @@ the machine's drift.
 
 import argparse
 import sys
-import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
@@ -21,6 +21,8 @@ import numpy as np  # noqa: E402
 
 from mjx_quad import Config, lanes, rollout  # noqa: E402
 from mjx_quad.mjx_import import mjx  # noqa: E402
+
+import timing  # noqa: E402  (benchmarks/timing.py)
 
 
 def inputs(mx, batch: int, seed: int = 0):
@@ -62,16 +64,8 @@ def main() -> None:
           "|---|---|---|---|")
     table = forms(rows)
     for name in [*table, "mjx"]:
-        t0 = time.perf_counter()
-        run = jax.jit(jax.vmap(table[name]))
-        run(*args).block_until_ready()
-        compile_s, times = time.perf_counter() - t0, []
-        for _ in range(a.calls):
-            t0 = time.perf_counter()
-            run(*args).block_until_ready()
-            times.append(time.perf_counter() - t0)
-        print(f"| {name} | {compile_s:.2f} | {1e3 * min(times):.3f} | "
-              f"{1e3 * float(np.median(times)):.3f} |", flush=True)
+        _, compile_s, best, median = timing.piece(table[name], args, a.calls)
+        print(f"| {name} | {compile_s:.2f} | {best:.3f} | {median:.3f} |", flush=True)
 
 
 if __name__ == "__main__":

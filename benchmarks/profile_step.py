@@ -123,19 +123,15 @@ def origins(hlo: str) -> dict[str, str]:
     """HLO instruction name -> "shape at file:line" of the Python line it was traced from (the
     op's innermost stack frame, from the HLO text's FileNames, FileLocations and StackFrames
     tables), so that a kernel whose op name says little ("vmap()/sub") can still be found."""
+    lines = hlo.splitlines()
     tables, current = collections.defaultdict(dict), None
-    for line in hlo.splitlines():
-        if line in ("FileNames", "FunctionNames", "FileLocations", "StackFrames"):
-            current = line
-            continue
+    for line in lines:                   # a table: its name's line, then "N ..." rows
         m = _TABLE.match(line) if current else None
-        if not m:
-            current = None if not line.strip() or line.startswith(("HloModule", " ", "%", "ENTRY")) \
-                else current
-            continue
-        fields = m.group(2) if m.group(2) is not None else dict(
-            kv.split("=") for kv in m.group(3).split())
-        tables[current][m.group(1)] = fields
+        if m:
+            tables[current][m.group(1)] = m.group(2) if m.group(2) is not None else dict(
+                kv.split("=") for kv in m.group(3).split())
+        else:
+            current = line if line in ("FileNames", "FileLocations", "StackFrames") else None
 
     def place(frame: str) -> str:
         loc = tables["FileLocations"].get(tables["StackFrames"].get(frame, {}).get(
@@ -143,8 +139,8 @@ def origins(hlo: str) -> dict[str, str]:
         path = tables["FileNames"].get(loc.get("file_name_id", ""), "")
         return f"{Path(path).name}:{loc['line']}" if path and "line" in loc else ""
 
-    shapes = {m.group(1): m.group(2) for m in map(_SHAPE.match, hlo.splitlines()) if m}
-    frames = {m.group(1): m.group(2) for m in map(_FRAME.match, hlo.splitlines()) if m}
+    shapes = {m.group(1): m.group(2) for m in map(_SHAPE.match, lines) if m}
+    frames = {m.group(1): m.group(2) for m in map(_FRAME.match, lines) if m}
     out = {}
     for op, shape in shapes.items():
         short = shape.split("{")[0] if not shape.startswith("(") else "tuple"

@@ -68,8 +68,8 @@ def chain(m, body: int) -> np.ndarray:
 
 
 def _mapped(m, d, condim):
-    """The slots of `d`'s contacts of `condim`, or None where `slots` does not map them (among
-    those, contacts that MJX's collision did not make in this trace)."""
+    """(the indices, the slots) of `d`'s contacts of `condim`, or None where `slots` does not
+    map them (among those, contacts that MJX's collision did not make in this trace)."""
     from mujoco.mjx._src.types import ConeType
     geom = d._impl.contact.geom
     if condim != 3 or m.opt.cone != ConeType.PYRAMIDAL or not any(g is geom for g in _COLLIDED):
@@ -78,7 +78,8 @@ def _mapped(m, d, condim):
     dims = np.asarray(d._impl.contact.dim)
     if every is None or len(every) != dims.size or any(s[0] != k for s, k in zip(every, dims)):
         return None
-    return [every[i] for i in np.nonzero(dims == condim)[0]]
+    ids = np.nonzero(dims == condim)[0]
+    return ids, [every[i] for i in ids]
 
 
 def jacobian(m, d, pos, frame, friction, mapped):
@@ -115,10 +116,10 @@ def rows(m, d, condim):
     efc = _PYRAMIDAL(m, d, condim)
     if efc is None or setting() == "mjx":
         return efc
-    mapped = _mapped(m, d, condim)
-    if mapped is None:
+    found = _mapped(m, d, condim)
+    if found is None:
         return efc
-    ids = np.nonzero(np.asarray(d._impl.contact.dim) == condim)[0]
+    ids, mapped = found
     c = d._impl.contact
     active = (c.dist[ids] - c.includemargin[ids]) < 0
     j = jacobian(m, d, c.pos[ids], c.frame[ids], c.friction[ids], mapped)

@@ -102,9 +102,8 @@ def minimise_sorted(jaref, jv, efc_d, always, gauss_lin, gauss_quad, form: str =
     `form`: what the sort carries with the kinks: "terms" (the four terms, five arrays),
     "index" (their order alone, then a gather of the terms: two arrays) or "signed" (each row's
     two terms, the quadratic one signed by Jv, which needs D >= 0, as MJX's efc_D always is:
-    three arrays; the same terms after the sort, so
-    the same minimum as "terms" where no kinks tie). One robot's rows, as `minimise` (vmap for
-    more)."""
+    three arrays; the same terms after the sort, so the same minimum as "terms" where no kinks
+    tie). One robot's rows, as `minimise` (vmap for more)."""
     lin = efc_d * jv * jaref
     quad = 0.5 * efc_d * jv * jv
     raw = -jaref / jnp.where(jv != 0, jv, 1.0)

@@ -31,8 +31,7 @@ def test_rows_are_mjx_rows_on_flat_and_rough_ground():
             def both(s):
                 d = mjx.forward(mx, s)
                 c = d._impl.contact
-                mapped = cj._mapped(mx, d, 3)
-                ids = np.nonzero(np.asarray(c.dim) == 3)[0]
+                ids, mapped = cj._mapped(mx, d, 3)
                 active = (c.dist[ids] - c.includemargin[ids]) < 0
                 ours = cj.jacobian(mx, d, c.pos[ids], c.frame[ids], c.friction[ids], mapped)
                 theirs = cj._PYRAMIDAL(mx, d, 3).J

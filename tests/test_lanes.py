@@ -78,9 +78,9 @@ def test_hessian_by_rows_is_mjx_hessian(crashing, monkeypatch):
     """`row_dofs` maps every row MJX makes, on flat and on rough ground with `rough_contact`'s
     collisions (no nonzero of J outside it; MJX's own on rough ground were checked too, slow);
     `hessian` over it, one by one and grouped, is MJX's dense product to rounding, and a step
-    with it (the default, `HESSIAN_ENV=groups`; `rows` was checked too, slow) is MJX's step to rounding; a
-    model with an equality constraint has no map (its rows are not mapped: the dense product
-    stays)."""
+    with it (the default, `HESSIAN_ENV=groups`; `rows` was checked too, slow) is MJX's step to
+    rounding; a model with an equality constraint has no map (its rows are not mapped: the dense
+    product stays)."""
     from mujoco import mjx
     from mujoco.mjx._src import support
     from mjx_quad import rough_contact
