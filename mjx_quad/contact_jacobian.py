@@ -1,6 +1,6 @@
-"""The contacts' constraint rows with their Jacobians from constant chain masks (a
-benchmark knob, `JACOBIAN_ENV`, read when a program is traced; off by default until a GPU
-measures it).
+"""The contacts' constraint rows with their Jacobians from constant chain masks: the default
+on a GPU where the step runs the `lanes` solver (1.16x a rollout at 16,384 robots on an H200,
+session 38); a knob, `JACOBIAN_ENV`, read when a program is traced.
 
 MJX-JAX's `_efc_contact_pyramidal` builds a contact's Jacobian as `support.jac` does for any
 body: both bodies' (nv, 3) translation Jacobians over every dof, masked by the body's chain, then
@@ -17,12 +17,13 @@ from __future__ import annotations
 
 import collections
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 
 from mjx_quad import xla
 
-JACOBIAN_ENV = "MJX_QUAD_CONTACT_JACOBIAN"   # a benchmark knob: mjx (MJX's), chains (`jacobian`)
+JACOBIAN_ENV = "MJX_QUAD_CONTACT_JACOBIAN"   # a knob: mjx (MJX's), chains (`jacobian`)
 # The contact geoms arrays MJX's collision returned lately (strong references, so an id is never
 # reused): contacts of any other provenance (e.g. `mjx.put_data`'s, in MuJoCo's order) keep
 # MJX's rows, since `slots` is MJX's collision's order only.
@@ -30,8 +31,13 @@ _COLLIDED = collections.deque(maxlen=16)
 
 
 def setting() -> str:
-    """`JACOBIAN_ENV`'s value: mjx (the default: MJX's own rows) or chains (`rows`)."""
-    return xla.knob(JACOBIAN_ENV, ("mjx", "chains"))
+    """`JACOBIAN_ENV`'s value: mjx (MJX's own rows) or chains (`rows`); unset, chains on a GPU
+    inside a step that runs `lanes` (`solver_loop`, programs of 4,096 robots or more), where it
+    was measured, and mjx elsewhere (no faster on a CPU; the fused programs of 30 robots keep
+    the trajectories they had)."""
+    from mjx_quad import solver_loop
+    gpu_lanes = jax.default_backend() == "gpu" and solver_loop.lanes_running()
+    return xla.knob(JACOBIAN_ENV, ("mjx", "chains"), "chains" if gpu_lanes else "mjx")
 
 
 def slots(m):

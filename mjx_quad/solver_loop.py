@@ -133,6 +133,11 @@ def _mass_fused(m) -> bool:
     return _state.fused is not None and not support.is_sparse(m)
 
 
+def lanes_running() -> bool:
+    """Whether the step being traced runs the solver as `lanes` code."""
+    return bool(_state.lanes)
+
+
 def _mass_lanes(m) -> bool:
     from mujoco.mjx._src import support
     return _state.lanes and not support.is_sparse(m)

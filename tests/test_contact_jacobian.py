@@ -63,6 +63,9 @@ def test_step_with_chains_is_mjx_step(monkeypatch):
     err = (np.abs(got - plain).max(-1) / np.abs(plain).max(-1)).max()
     assert 0 < err < 1e-4, err                       # other code: rounding moved
     np.testing.assert_array_equal(step(), got)
+    monkeypatch.delenv(cj.JACOBIAN_ENV)
+    with solver_loop._state.set(lanes=True):
+        assert cj.setting() == "mjx"                                  # this CPU's default
     monkeypatch.setenv(cj.JACOBIAN_ENV, "sparse")
     with pytest.raises(ValueError, match="mjx or chains"):
         cj.setting()

@@ -210,7 +210,12 @@ def test_setting_is_checked_and_defaults_on_a_gpu(monkeypatch):
     monkeypatch.setattr(jax, "default_backend", lambda: "gpu")
     from mjx_quad import line_search
     monkeypatch.delenv(line_search.SEARCH_ENV, raising=False)
-    assert line_search.search_setting() == "sorted"                    # the GPU's search
+    assert line_search.search_setting() == "signed"                    # the GPU's search
+    from mjx_quad import contact_jacobian
+    monkeypatch.delenv(contact_jacobian.JACOBIAN_ENV, raising=False)
+    assert contact_jacobian.setting() == "mjx"                         # no lanes step traced
+    with solver_loop._state.set(lanes=True):
+        assert contact_jacobian.setting() == "chains"                  # the GPU's lanes rows
     assert not solver_loop.lanes_for(mx, None, False)                  # one robot
     assert solver_loop.lanes_for(mx, None, False, wide)
     assert not solver_loop.lanes_for(elliptic, None, False, wide)
