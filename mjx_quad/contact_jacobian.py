@@ -33,8 +33,8 @@ _COLLIDED = collections.deque(maxlen=16)
 def setting() -> str:
     """`JACOBIAN_ENV`'s value: mjx (MJX's own rows) or chains (`rows`); unset, chains on a GPU
     inside a step that runs `lanes` (`solver_loop`, programs of 4,096 robots or more), where it
-    was measured, and mjx elsewhere (no faster on a CPU; the fused programs of 30 robots keep
-    the trajectories they had)."""
+    was measured, and mjx elsewhere (no faster on a CPU; smaller programs, the paper run's fused
+    ones among them, keep the trajectories they had)."""
     from mjx_quad import solver_loop
     gpu_lanes = jax.default_backend() == "gpu" and solver_loop.lanes_running()
     return xla.knob(JACOBIAN_ENV, ("mjx", "chains"), "chains" if gpu_lanes else "mjx")

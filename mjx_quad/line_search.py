@@ -161,8 +161,9 @@ def _between(lo, hi, jaref, jv, always, lin, quad, gauss_lin, gauss_quad):
 def search_setting() -> str:
     """`SEARCH_ENV`'s value: signed on a GPU (`minimise_sorted`'s three-array sort: 1.03x a
     rollout at 16,384 robots on an H200 over the five-array "sorted", both with the chained
-    contact Jacobians, session 38; "sorted" was 1.02x the pairs, session 37), pairs elsewhere (`minimise`: the sort is the CPU's slowest op,
-    1.8x slower there); sorted and argsort are the sort's other forms (benchmark variants)."""
+    contact Jacobians, session 38; "sorted" was 1.02x the pairs, session 37), pairs elsewhere
+    (`minimise`: the sort is the CPU's slowest op, 1.8x slower there); sorted and argsort are
+    the sort's other forms (benchmark variants)."""
     gpu = jax.default_backend() == "gpu"
     return xla.knob(SEARCH_ENV, ("pairs", *_SORTS), "signed" if gpu else "pairs")
 
